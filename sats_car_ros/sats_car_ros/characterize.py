@@ -679,8 +679,24 @@ class CarRunOptions:
     )
 
 
-def _raise_interrupt(signum: int, frame: FrameType | None) -> NoReturn:
-    raise KeyboardInterrupt
+class _StopRequest:
+    """SIGINT/SIGTERM as a flag, turned into ``KeyboardInterrupt`` at a safe point.
+
+    Python raises ``KeyboardInterrupt`` between any two bytecodes, and so also while pybind11
+    converts a message for an rclpy callback: that surfaces as ``RuntimeError: Unable to convert
+    call argument '0' to Python object`` and skips the clean exit. The handler only records the
+    signal; the spin loop raises where nothing is half done.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
 
 
 def run_on_car(car: str, programme: StepProgramme, options: CarRunOptions) -> Recording:
@@ -702,7 +718,9 @@ def run_on_car(car: str, programme: StepProgramme, options: CarRunOptions) -> Re
     log = options.log
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    stop = _StopRequest()
+    previous_int = signal.signal(signal.SIGINT, stop)
+    previous_term = signal.signal(signal.SIGTERM, stop)
     node = rclpy.create_node(f"sats_characterize_{os.getpid()}", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -739,11 +757,21 @@ def run_on_car(car: str, programme: StepProgramme, options: CarRunOptions) -> Re
         next_publish[0] = time.monotonic() + 1.0 / options.publish_rate_hz
 
     def spin_for(
-        seconds: float, until: Callable[[], bool] = lambda: False, *, hold: bool = False
+        seconds: float,
+        until: Callable[[], bool] = lambda: False,
+        *,
+        hold: bool = False,
+        interruptible: bool = True,
     ) -> bool:
-        """Spin for ``seconds`` or until ``until()``; with ``hold``, repeat the current command."""
+        """Spin for ``seconds`` or until ``until()``; with ``hold``, repeat the current command.
+
+        A SIGINT/SIGTERM ends it with ``KeyboardInterrupt`` unless ``interruptible`` is off
+        (the neutral sent on the way out must not be cut short by the very signal it answers).
+        """
         end = time.monotonic() + seconds
         while time.monotonic() < end:
+            if interruptible:
+                stop.check()
             if hold and time.monotonic() >= next_publish[0]:
                 publish(current[0])
             executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
@@ -812,11 +840,12 @@ def run_on_car(car: str, programme: StepProgramme, options: CarRunOptions) -> Re
         try:
             if sent_any[0]:
                 publish(0.0)
-                spin_for(0.3)
+                spin_for(0.3, interruptible=False)
                 publisher.publish(make_idle_command(car=car, stamp=node.get_clock().now().to_msg()))
                 publisher.wait_for_all_acked(Duration(seconds=1.0))
         finally:
             signal.signal(signal.SIGTERM, previous_term)
+            signal.signal(signal.SIGINT, previous_int)
             executor.shutdown()
             node.destroy_node()  # type: ignore[no-untyped-call]
             context.try_shutdown()
