@@ -1,6 +1,7 @@
 """E-stop latency: from the station's e-stop call to neutral PWM on every car. Prints figures.
 
     source env.sh && python bench/bench_estop.py [--count 1000] [--cars 5] [--via http|ws|button]
+    source env.sh && python bench/bench_estop.py --flood [--count 100] [--cars 10]
 
 Starts ``sats-station`` and ``--cars`` real ``sats-controller`` processes, each on a virtual
 PWM folder, and feeds them sensor data from this process. Each round: a drive command is in
@@ -15,14 +16,28 @@ clock starts and the e-stop is sent:
 
 The latency of a round is when the last car's two PWM channels both read the neutral
 1 500 000 ns (polled every ~0.5 ms); a round where some car is not neutral within
-``--deadline`` is a miss. Goal (issue 6): p99 <= 100 ms on loopback, zero missed. This script
-never fails on timing; it exits non-zero only when the fleet cannot be set up.
+``--deadline`` is a miss. Goal (issue 6): p99 <= 100 ms on loopback, zero missed.
+
+``--flood`` (issue 14; 10 cars unless ``--cars`` says otherwise): the rounds alternate, one
+idle, one under a flood, so both see the same machine, and the two are printed side by side.
+A flood round arms the fleet, starts a burst of ``--flood-http`` (2000) HTTP requests and
+``--flood-ws`` (2000) WebSocket messages from ``--flood-connections`` (40) connections at once
+(``python -m sats_web.flood``: token-less status and page requests, refused control
+operations, junk), sends the e-stop once half of the burst is out, and lets the burst finish
+before the next round. The flooder runs at ``nice`` ``--flood-nice`` (10): on a lab network the
+flood comes from another machine, and here it must not take the CPU the ten controller
+processes (which stand for the cars) need; its answered rate is printed. Goal (issue 14): p99
+<= 100 ms under the flood, zero missed.
+
+Exit status: 0 when the goal is met, 1 when it is not (the figures say why), 2 when the fleet
+cannot be set up.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import random
@@ -69,6 +84,29 @@ def figures(name: str, values_ms: list[float]) -> str:
         f"{name}: p50 {np.percentile(a, 50):.1f} ms  p99 {np.percentile(a, 99):.1f} ms  "
         f"max {a.max():.1f} ms  (n={a.size})"
     )
+
+
+def p99(values_ms: list[float]) -> float:
+    return float(np.percentile(values_ms, 99)) if values_ms else float("inf")
+
+
+def load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"{one:.2f} {five:.2f} {fifteen:.2f}"
+
+
+class Series:
+    """The figures of one kind of round (idle, or under the flood)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.all_ms: list[float] = []
+        self.car_ms: list[float] = []
+        self.call_ms: list[float] = []
+        self.misses = 0
+
+    def met(self) -> bool:
+        return p99(self.all_ms) <= 100.0 and self.misses == 0
 
 
 class Feeder:
@@ -127,6 +165,10 @@ class Bench:
         )
         self.feeder = Feeder(self.cars)
         self.url = ""
+        self.goal_met = False
+        self.flooder: asyncio.subprocess.Process | None = None
+        self.flood_lines: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+        self.bursts: list[dict[str, Any]] = []
 
     def neutral_mask(self) -> list[bool]:
         out = []
@@ -167,6 +209,8 @@ class Bench:
                 pushed = await self.call("push", config=DRIVE, cars="all")
                 assert pushed["ok"], pushed
                 page = await self._open_page() if self.args.via == "button" else None
+                if self.args.flood:
+                    await self._start_flooder()
                 try:
                     await self._rounds(http, page)
                 finally:
@@ -174,6 +218,57 @@ class Bench:
                     if page is not None:
                         await page.context.browser.close()
                         await self._pw.stop()
+                    await self._stop_flooder()
+
+    async def _start_flooder(self) -> None:
+        args = self.args
+        self.flooder = await asyncio.create_subprocess_exec(
+            "nice", "-n", str(args.flood_nice), sys.executable, "-m", "sats_web.flood",
+            self.url, "--http", str(args.flood_http), "--ws", str(args.flood_ws),
+            "--connections", str(args.flood_connections), "--bursts-on-stdin",
+            stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+        )  # fmt: skip
+        self._flood_reader = asyncio.create_task(self._read_flooder())
+
+    async def _read_flooder(self) -> None:
+        assert self.flooder is not None and self.flooder.stdout is not None
+        async for line in self.flooder.stdout:
+            with contextlib.suppress(ValueError):
+                await self.flood_lines.put(json.loads(line))
+
+    async def _stop_flooder(self) -> None:
+        if self.flooder is None:
+            return
+        assert self.flooder.stdin is not None
+        self.flooder.stdin.close()
+        try:
+            await asyncio.wait_for(self.flooder.wait(), 30)
+        except asyncio.TimeoutError:
+            self.flooder.kill()
+            await self.flooder.wait()
+        self._flood_reader.cancel()
+
+    async def _flood_until_half(self) -> None:
+        """Start a burst; return once half of it is sent (the e-stop goes in the thick of it)."""
+        assert self.flooder is not None and self.flooder.stdin is not None
+        while not self.flood_lines.empty():
+            self.flood_lines.get_nowait()
+        self.flooder.stdin.write(b"go\n")
+        await self.flooder.stdin.drain()
+        half = (self.args.flood_http + self.args.flood_ws) / 2
+        while True:
+            line = await asyncio.wait_for(self.flood_lines.get(), 120)
+            if line.get("progress", 0) >= half:
+                return
+            if "burst" in line:
+                raise SystemExit(f"bench: the flood ended before half of it was sent: {line}")
+
+    async def _flood_finished(self) -> None:
+        while True:
+            line = await asyncio.wait_for(self.flood_lines.get(), 300)
+            if "burst" in line:
+                self.bursts.append(line)
+                return
 
     async def _wait_cars(self, http: aiohttp.ClientSession) -> None:
         deadline = time.monotonic() + 90
@@ -245,59 +340,94 @@ class Bench:
         else:
             await page.mouse.click(*self.button_xy)
 
+    async def _round(
+        self, http: aiohttp.ClientSession, page: Any, series: Series, n: int, flood: bool
+    ) -> None:
+        args = self.args
+        if not await self._arm():
+            raise SystemExit(f"bench: the fleet would not arm (round {n}): {self.pwm_state()}")
+        if flood:
+            await self._flood_until_half()
+        await asyncio.sleep(random.uniform(0.0, 0.02))
+        t0 = time.perf_counter()
+        send = asyncio.create_task(self._estop(http, page))
+        send.add_done_callback(
+            lambda _t, t0=t0: series.call_ms.append((time.perf_counter() - t0) * 1e3)
+        )
+        first: list[float | None] = [None] * len(self.cars)
+        while time.perf_counter() - t0 < args.deadline:
+            now = time.perf_counter()
+            for i, ok in enumerate(self.neutral_mask()):
+                if ok and first[i] is None:
+                    first[i] = (now - t0) * 1e3
+            if all(f is not None for f in first):
+                break
+            await asyncio.sleep(0.0005)
+        await send
+        if page is not None:
+            # The page also sent the e-stop over HTTP; let it land before the next arm
+            # (a late duplicate would stop the freshly armed fleet).
+            while await page.evaluate("window.satsStation.state.estopsInFlight"):
+                await asyncio.sleep(0.005)
+        if flood:
+            await self._flood_finished()
+        if all(f is not None for f in first):
+            series.all_ms.append(max(f for f in first if f is not None))
+            series.car_ms.extend(f for f in first if f is not None)
+        else:
+            series.misses += 1
+            late = [c for c, f in zip(self.cars, first, strict=True) if f is None]
+            print(f"round {n} ({series.name}): missed, not neutral in {args.deadline} s: {late}")
+
     async def _rounds(self, http: aiohttp.ClientSession, page: Any) -> None:
         args = self.args
         self.arm_failures = 0
-        all_ms: list[float] = []
-        car_ms: list[float] = []
-        call_ms: list[float] = []
-        misses = 0
+        idle = Series("idle")
+        flooded = Series("under flood")
         started = time.monotonic()
+        load_before = load()
         for n in range(args.count):
-            if not await self._arm():
-                raise SystemExit(f"bench: the fleet would not arm (round {n}): {self.pwm_state()}")
-            await asyncio.sleep(random.uniform(0.0, 0.02))
-            t0 = time.perf_counter()
-            send = asyncio.create_task(self._estop(http, page))
-            send.add_done_callback(
-                lambda _t, t0=t0: call_ms.append((time.perf_counter() - t0) * 1e3)
-            )
-            first: list[float | None] = [None] * len(self.cars)
-            while time.perf_counter() - t0 < args.deadline:
-                now = time.perf_counter()
-                for i, ok in enumerate(self.neutral_mask()):
-                    if ok and first[i] is None:
-                        first[i] = (now - t0) * 1e3
-                if all(f is not None for f in first):
-                    break
-                await asyncio.sleep(0.0005)
-            await send
-            if page is not None:
-                # The page also sent the e-stop over HTTP; let it land before the next arm
-                # (a late duplicate would stop the freshly armed fleet).
-                while await page.evaluate("window.satsStation.state.estopsInFlight"):
-                    await asyncio.sleep(0.005)
-            if all(f is not None for f in first):
-                all_ms.append(max(f for f in first if f is not None))
-                car_ms.extend(f for f in first if f is not None)
-            else:
-                misses += 1
-                late = [c for c, f in zip(self.cars, first, strict=True) if f is None]
-                print(f"round {n}: missed, not neutral within {args.deadline} s: {late}")
-            if (n + 1) % 100 == 0:
+            await self._round(http, page, idle, n, flood=False)
+            if args.flood:
+                await self._round(http, page, flooded, n, flood=True)
+            if (n + 1) % (10 if args.flood else 100) == 0:
                 print(
                     f"  {n + 1}/{args.count} rounds, {time.monotonic() - started:.0f} s", flush=True
                 )
+        load_after = load()
+        kinds = [idle, flooded] if args.flood else [idle]
         print()
-        print(f"e-stop latency via {args.via}, {len(self.cars)} cars, {args.count} e-stops:")
-        print("  " + figures("all cars neutral", all_ms))
-        print("  " + figures("each car neutral", car_ms))
-        print("  " + figures(f"e-stop call returned ({CALL_MEANING[args.via]})", call_ms))
-        print(f"  missed (some car not neutral within {args.deadline * 1e3:.0f} ms): {misses}")
+        print(
+            f"e-stop latency via {args.via}, {len(self.cars)} cars, {args.count} e-stops"
+            + (" of each kind, rounds interleaved:" if args.flood else ":")
+        )
+        for series in kinds:
+            print(f"  {series.name}:")
+            print("    " + figures("all cars neutral", series.all_ms))
+            print("    " + figures("each car neutral", series.car_ms))
+            call = f"e-stop call returned ({CALL_MEANING[args.via]})"
+            print("    " + figures(call, series.call_ms))
+            print(f"    missed (some car not neutral within {args.deadline * 1e3:.0f} ms): "
+                  f"{series.misses}")  # fmt: skip
+        if args.flood:
+            print(
+                f"  side by side, all cars neutral p99: idle {p99(idle.all_ms):.1f} ms, "
+                f"under flood {p99(flooded.all_ms):.1f} ms"
+            )
+            rates = [b["per_s"] for b in self.bursts if b.get("per_s")]
+            answered = [b["http_answered"] + b["ws_replies"] for b in self.bursts]
+            print(
+                f"  flood per round: {args.flood_http} HTTP requests + {args.flood_ws} WebSocket "
+                f"messages from {args.flood_connections} connections (nice {args.flood_nice}); "
+                f"sent at a median {np.median(rates) if rates else 0:.0f}/s, median "
+                f"{np.median(answered) if answered else 0:.0f} answered per burst"
+            )
         print(f"  arm retries: {self.arm_failures}")
-        p99 = float(np.percentile(all_ms, 99)) if all_ms else float("inf")
-        verdict = "met" if p99 <= 100.0 and misses == 0 else "NOT met"
-        print(f"  goal p99 <= 100 ms and zero missed: {verdict}")
+        print(f"  load average (1, 5, 15 min): {load_before} before, {load_after} after")
+        judged = flooded if args.flood else idle
+        self.goal_met = judged.met()
+        verdict = "met" if self.goal_met else "NOT met"
+        print(f"  goal p99 <= 100 ms and zero missed ({judged.name}): {verdict}")
 
     def pwm_state(self) -> dict[str, tuple[int, int]]:
         return {c: p.read_duty_ns() for c, p in self.pwm.items()}
@@ -319,22 +449,38 @@ class Bench:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--count", type=int, default=1000, help="e-stops (default 1000)")
-    parser.add_argument("--cars", type=int, default=5, help="controller processes (default 5)")
+    parser.add_argument(
+        "--count", type=int, default=None, help="e-stops (default 1000; 100 of each with --flood)"
+    )
+    parser.add_argument(
+        "--cars", type=int, default=None, help="controller processes (default 5; 10 with --flood)"
+    )
     parser.add_argument("--via", choices=("http", "ws", "button"), default="http")
     parser.add_argument(
         "--deadline", type=float, default=1.0, help="a round later than this is a miss, s"
     )
+    parser.add_argument("--flood", action="store_true", help="alternate idle and flood rounds")
+    parser.add_argument("--flood-http", type=int, default=2000, help="HTTP requests per flood")
+    parser.add_argument("--flood-ws", type=int, default=2000, help="WebSocket messages per flood")
+    parser.add_argument("--flood-connections", type=int, default=40, help="flood connections")
+    parser.add_argument("--flood-nice", type=int, default=10, help="the flooder's nice value")
     args = parser.parse_args()
+    if args.count is None:
+        args.count = 100 if args.flood else 1000
+    if args.cars is None:
+        args.cars = 10 if args.flood else 5
     if args.count < 1 or args.cars < 1:
         parser.error("--count and --cars must be at least 1")
     with tempfile.TemporaryDirectory(prefix="sats-bench-estop-") as tmp:
         bench = Bench(args, Path(tmp))
         try:
             asyncio.run(bench.run())
+        except SystemExit as err:
+            print(err, file=sys.stderr)
+            return 2
         finally:
             bench.close()
-    return 0
+    return 0 if bench.goal_met else 1
 
 
 if __name__ == "__main__":
