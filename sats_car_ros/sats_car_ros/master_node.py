@@ -6,7 +6,13 @@ heartbeat every controller watches; an e-stop or an arm is published at once, no
 beat. It discovers cars as the namespaces that run a node named ``controller``, subscribes to
 their ``status`` and to ``/diagnostics``, and pushes configurations through each car's
 parameter services and ``car_command``. Every control operation is logged and published on
-``/station/audit`` (std_msgs/String, one JSON object) so that bags record who did what.
+``/station/audit`` (std_msgs/String, one JSON object) so that bags record who did what; the
+log, that topic and the pages get them from a timer of their own, at a bounded rate (refusals
+and e-stops beyond 20 a second are counted in one summary entry: ``sats_car_ros.audit``).
+
+The e-stop has a path of its own (``stop_now``): it takes only the lock that orders the
+``/master`` messages, publishes, and returns; who asked is recorded afterwards. No other
+lock, log line or executor callback stands in front of it.
 
 The public methods are thread-safe: the web server calls them from its own thread while an
 executor spins this node in another (see ``start_in_thread``).
@@ -21,12 +27,12 @@ import json
 import secrets
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -36,6 +42,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sats_car_msgs.msg import CarCommand, CarStatus, MasterCommand
+from sats_car_ros.audit import AuditLog, printable
 from sats_car_ros.controller_node import COMMAND_QOS, STATUS_QOS
 from sats_car_ros.integrity import CommandSigner, MasterSigner, load_key
 from sats_car_ros.station import (
@@ -55,6 +62,7 @@ AUDIT_QOS = QoSProfile(
     depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
 PUSH_TIMEOUT_S = 3.0
+AUDIT_PERIOD_S = 0.2  # how often the audit is published, logged and pushed to the pages
 MONITOR_PERIOD_S = 0.5  # the string-stability verdict at 2 Hz
 
 STATUS_FIELDS = (
@@ -99,8 +107,8 @@ class MasterNode(Node):
             )
         )
         self._monitor_alarm = False
-        self.audit: deque[AuditEntry] = deque(maxlen=500)
-        self._audit_listeners: list[Callable[[AuditEntry], None]] = []
+        self._audit = AuditLog()
+        self._audit_listeners: list[Callable[[list[AuditEntry]], None]] = []
         self._status_subs: dict[str, Any] = {}
         self._command_pubs: dict[str, Any] = {}
         self._param_clients: dict[str, AsyncParameterClient] = {}
@@ -119,23 +127,35 @@ class MasterNode(Node):
         # /master is signed with the same key (integrity.MasterSigner): with a key on the cars,
         # only this station can arm them; an e-stop from anywhere is still obeyed.
         self._master_signer = MasterSigner(key, session) if key else None
-        self._master_lock = threading.Lock()
+        # Orders the /master messages, and is the one lock an e-stop takes (re-entrant: an arm
+        # holds it from its decision to its publications, so an e-stop cannot fall between).
+        self._master_lock = threading.RLock()
         self.pub_master = self.create_publisher(MasterCommand, "/master", COMMAND_QOS)
         self.pub_audit = self.create_publisher(String, "/station/audit", AUDIT_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
         self.create_timer(HEARTBEAT_PERIOD_S, self._beat)
         self.create_timer(DISCOVERY_PERIOD_S, self.discover)
         self.create_timer(MONITOR_PERIOD_S, self._evaluate_monitor)
-        self.create_service(Trigger, "/station/estop", self._srv_estop)
+        # Groups of their own: the executor's second thread takes an e-stop service call or
+        # an audit flush beside the status callbacks, never behind them.
+        self._estop_group = MutuallyExclusiveCallbackGroup()
+        self._audit_group = MutuallyExclusiveCallbackGroup()
+        self.create_timer(AUDIT_PERIOD_S, self._publish_audit, callback_group=self._audit_group)
+        self.create_service(
+            Trigger, "/station/estop", self._srv_estop, callback_group=self._estop_group
+        )
         self._publish_master(self.state.master_on)
 
     # /master --------------------------------------------------------------------------------
 
     def _publish_master(self, on: bool, update_param: bool = False) -> None:
         msg = MasterCommand()
-        msg.master_on = on
         msg.update_param = update_param
         with self._master_lock:  # sequence numbers go out in order
+            # A caller read the state before taking this lock: an e-stop since then wins (a
+            # stale "on" after an e-stop's "off" would be the off -> on that re-arms the cars).
+            on = on and self.state.master_on
+            msg.master_on = on
             now = self.get_clock().now()
             msg.header.stamp = now.to_msg()
             if self._master_signer is not None:
@@ -148,12 +168,22 @@ class MasterNode(Node):
             on = self.state.master_on
         self._publish_master(on)
 
-    def estop(self, who: str) -> AuditEntry:
-        """Stop every car now (latched on each car until re-armed). Needs no token."""
-        with self._lock:
+    def estop(self, who: str, detail: str = "all cars") -> AuditEntry:
+        """Stop every car now (latched on each car until re-armed), then record ``who``."""
+        self.stop_now()
+        return self._log(who, "estop", detail, True)
+
+    def stop_now(self) -> float:
+        """The e-stop's own path: ``master_on = false`` on ``/master`` at once, nothing else.
+
+        Needs no token and records nothing (the caller logs who asked, with ``log``, once it
+        has read the request). Takes only ``_master_lock``, never the fleet's lock, which the
+        status callbacks and snapshots hold. Returns the wall-clock time of the publication.
+        """
+        with self._master_lock:
             self.state.estop()
             self._publish_master(False)
-        return self._log(who, "estop", "all cars", True)
+        return time.time()
 
     def request_arm(self, who: str) -> str:
         with self._lock:
@@ -163,7 +193,7 @@ class MasterNode(Node):
 
     def confirm_arm(self, challenge: str, who: str) -> bool:
         """Arm: publish off then on, so every controller sees the off -> on it re-arms on."""
-        with self._lock:
+        with self._lock, self._master_lock:  # an e-stop comes before or after, not between
             ok = self.state.confirm_arm(challenge, time.monotonic())
             if ok:
                 self._publish_master(False)
@@ -251,7 +281,8 @@ class MasterNode(Node):
                     "window_s": self.monitor.params.window_s,
                     "tolerance": self.monitor.params.tolerance,
                 },
-                "audit": [e.as_dict() for e in list(self.audit)[-20:]],
+                "audit": [e.as_dict() for e in self._audit.recent(20)],
+                "audit_counts": self._audit.counts(),
             }
 
     # Pushes ---------------------------------------------------------------------------------
@@ -339,27 +370,49 @@ class MasterNode(Node):
     # Audit ----------------------------------------------------------------------------------
 
     def record_refused(self, who: str, operation: str, reason: str) -> AuditEntry:
-        """Log a refused attempt (a wrong token, a foreign origin) like any operation."""
-        return self._log(who, operation, f"refused: {reason}", False)
+        """Log a refused attempt (a wrong token, a foreign origin): counted at once, listed
+        one by one up to the audit's budget, then summarised (``sats_car_ros.audit``)."""
+        return self._log(who, operation, f"refused: {reason}", False, refusal=True)
 
     def log(self, who: str, operation: str, detail: str, ok: bool) -> AuditEntry:
         """Log an operation decided outside this node (the web server's own checks)."""
         return self._log(who, operation, detail, ok)
 
-    def add_audit_listener(self, listener: Callable[[AuditEntry], None]) -> None:
+    def add_audit_listener(self, listener: Callable[[list[AuditEntry]], None]) -> None:
+        """``listener`` gets each batch of published entries (from the audit timer's thread)."""
         self._audit_listeners.append(listener)
 
-    def _log(self, who: str, operation: str, detail: str, ok: bool) -> AuditEntry:
-        entry = AuditEntry(time.time(), who, operation, detail, ok)
-        with self._lock:
-            self.audit.append(entry)
-        self.pub_audit.publish(String(data=json.dumps(entry.as_dict())))
-        self.get_logger().info(f"{operation} by {who}: {'ok' if ok else 'refused'} {detail}")
-        for listener in list(self._audit_listeners):
-            listener(entry)
+    def _log(
+        self, who: str, operation: str, detail: str, ok: bool, refusal: bool = False
+    ) -> AuditEntry:
+        # Only counted here, on the caller's thread (the web server's event loop, which serves
+        # the next e-stop): the publication, the log line and the pages come from the timer.
+        entry = AuditEntry(time.time(), printable(who), printable(operation, 60),
+                           printable(detail, 8000), ok)  # fmt: skip
+        self._audit.add(entry, time.monotonic(), refusal=refusal)
         return entry
 
+    def _publish_audit(self, entries: list[AuditEntry] | None = None) -> None:
+        """Publish, log and hand to the listeners what the audit has due (timer callback)."""
+        due = self._audit.take(time.monotonic()) if entries is None else entries
+        if not due:
+            return
+        for entry in due:
+            self.pub_audit.publish(String(data=json.dumps(entry.as_dict())))
+            self.get_logger().info(
+                f"{entry.operation} by {entry.who}: {'ok' if entry.ok else 'refused'} "
+                f"{entry.detail}"
+            )
+        for listener in list(self._audit_listeners):
+            listener(due)
+
+    def flush_audit(self) -> None:
+        """Publish everything still due now (the node is about to stop)."""
+        self._publish_audit(self._audit.flush())
+
     def destroy_node(self) -> None:
+        with contextlib.suppress(Exception):  # the last e-stop's entry goes into the bag
+            self.flush_audit()
         self._push_pool.shutdown(wait=False, cancel_futures=True)
         self._car_pool.shutdown(wait=False, cancel_futures=True)
         super().destroy_node()

@@ -4,6 +4,8 @@ Pure Python (no aiohttp, no rclpy), so every rule is unit-tested on its own. The
 
 - E-stop needs nothing: no token, any Origin, any Host. Stopping is the safe direction, and an
   operator must be able to stop the fleet from any tab, script or machine that reaches the port.
+  Nothing that comes with an e-stop is read before the stop (``estop_request_line``,
+  ``read_frame``), and nothing read after it can raise (``token_state``, ``bearer``).
 - Every other operation (arm, push, update_param) needs the station's token and, over the
   WebSocket, an ``Origin`` that is the station's own page (the served host and port). A browser
   always sends ``Origin`` on a WebSocket handshake; a missing one counts as foreign.
@@ -14,10 +16,11 @@ Pure Python (no aiohttp, no rclpy), so every rule is unit-tested on its own. The
 from __future__ import annotations
 
 import ipaddress
+import json
 import re
 import secrets
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -38,6 +41,13 @@ AUDIT_NAMES = {
 CAR_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
 MAX_CARS_PER_PUSH = 64
 MAX_CONFIG_ENTRIES = 128
+# The first bytes of an HTTP e-stop request (a request line; CRLFs may come before it).
+ESTOP_REQUEST_LINE = b"POST /api/estop"
+_ESTOP_REQUEST = re.compile(rb"(?:\r?\n)*POST /api/estop[ ?]")
+# An e-stop asked for in a WebSocket frame that is not a well-formed operation (JSON that does
+# not parse, or is not an object). In a frame that parses, the same text can only be inside a
+# string, where its quotes are escaped and this does not match.
+_ESTOP_OP = re.compile(r'"op"\s*:\s*"\s*estop\s*"', re.IGNORECASE)
 
 
 def _ip(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
@@ -143,13 +153,95 @@ def parse_origin(origin: str | None) -> tuple[str, str, int | None] | None:
 
 
 def token_state(given: object, token: str) -> str:
-    """``ok``, ``missing`` or ``wrong``: the token check, in constant time for strings."""
+    """``ok``, ``missing`` or ``wrong``: the token check, in constant time for strings.
+
+    Never raises: any string compares as its bytes, a lone surrogate (from JSON ``"\\ud800"``)
+    or a header byte that is not UTF-8 (aiohttp hands those over as surrogate escapes) included.
+    """
     if given is None or given == "":
         return "missing"
     if not isinstance(given, str):
         return "wrong"
-    ok = secrets.compare_digest(given.encode("utf-8"), token.encode("utf-8"))
+    ok = secrets.compare_digest(
+        given.encode("utf-8", "surrogatepass"), token.encode("utf-8", "surrogatepass")
+    )
     return "ok" if ok else "wrong"
+
+
+def token_note(given: object) -> str:
+    """Why a token as given cannot be a real one ('' when it could), for the audit log."""
+    if given is None or given == "":
+        return ""
+    if not isinstance(given, str):
+        return f"token is a JSON {type(given).__name__}, not a string"
+    if any(0xDC80 <= ord(c) <= 0xDCFF for c in given):
+        return "token is not UTF-8"
+    if any(0xD800 <= ord(c) <= 0xDFFF for c in given):
+        return "token is not valid Unicode (a lone surrogate)"
+    if not given.isprintable():
+        return "token has characters that are not printable"
+    return ""
+
+
+def bearer(header: str | None) -> tuple[str | None, str]:
+    """The token of an ``Authorization: Bearer T`` header, and what in it could not be read."""
+    if header is None:
+        return None, ""
+    if header.startswith("Bearer "):
+        given = header[len("Bearer ") :]
+        return given, token_note(given).replace("token", "Authorization token", 1)
+    return None, "Authorization is not 'Bearer <token>'"
+
+
+def estop_request_line(data: bytes) -> bool:
+    """Whether ``data``, the first bytes a connection sent for a request, are an e-stop's
+    request line (``POST /api/estop`` and a space or ``?``): read before any header."""
+    return _ESTOP_REQUEST.match(data) is not None
+
+
+def could_be_estop_request_line(data: bytes) -> bool:
+    """Whether ``data`` is too short to tell yet but could begin an e-stop's request line."""
+    rest = data.lstrip(b"\r\n")
+    return len(rest) <= len(ESTOP_REQUEST_LINE) and ESTOP_REQUEST_LINE.startswith(rest)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One WebSocket frame as the server reads it: an e-stop or not, first of all."""
+
+    estop: bool
+    data: dict[str, Any] = field(default_factory=dict)  # the operation, if it is an object
+    problem: str = ""  # what could not be read ('' when the frame is a well-formed object)
+
+
+def read_frame(raw: str | bytes) -> Frame:
+    """Read a frame that may be anything: not UTF-8, not JSON, not an object, nested too deep.
+
+    An e-stop is an object whose ``op`` is ``estop`` (any case, spaces around), or, in a frame
+    that is not a well-formed object, the text ``"op": "estop"`` anywhere. Never raises.
+    """
+    problem = ""
+    if isinstance(raw, bytes):
+        text = raw.decode("utf-8", "replace")
+        if "\ufffd" in text and b"\xef\xbf\xbd" not in raw:
+            problem = "frame is not UTF-8"
+    else:
+        text = raw
+    try:
+        data = json.loads(text)
+    except (ValueError, RecursionError):  # RecursionError: JSON nested deeper than Python goes
+        data = None
+        problem = problem or "frame is not JSON"
+    if isinstance(data, dict):
+        op = data.get("op")
+        estop = isinstance(op, str) and op.strip().lower() == "estop"
+        return Frame(estop, data, problem)
+    problem = problem or "frame is not a JSON object"
+    try:
+        estop = _ESTOP_OP.search(text) is not None
+    except RecursionError:  # pragma: no cover - the regex does not recurse; belt and braces
+        estop = False
+    return Frame(estop, {}, problem)
 
 
 def new_token() -> str:

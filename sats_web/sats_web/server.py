@@ -10,13 +10,24 @@ serves one page and one WebSocket on the asyncio loop of the main thread:
 - ``GET /ws``: status at 10 Hz to the station's own page, audit events, and the operations
   ``estop``, ``auth``, ``arm_request``, ``arm_confirm``, ``push``, ``update_param``.
 
+The e-stop comes first, on every path. Over HTTP the station stops the cars in the very
+callback that receives the request's first bytes (``EstopFirst``, before aiohttp parses the
+headers, and so also when it then refuses them with 400); the handler only records who asked.
+Over the WebSocket a frame is read as an e-stop or not before anything else of it
+(``security.read_frame``: not UTF-8, not JSON, not an object, any token). Both call the master
+node's ``stop_now`` (one lock, one publication) and log who asked afterwards. Refusals cost a
+count (``MasterNode.record_refused``; the audit timer publishes them at a bounded rate), each
+connection's frames are taken one per turn of the event loop, and ``/api/status`` is served
+from the snapshot the 10 Hz status loop made, so a flood cannot stand in front of an e-stop.
+
 WebSocket protocol (JSON text frames). Client to server: ``{"op": ..., "id": n, "token": ...,
 ...}``; ``push`` takes ``config`` (field: value) and ``cars`` (``"all"`` or a list of names),
 ``arm_confirm`` takes the ``challenge`` that ``arm_request`` returned. Server to client:
 ``hello`` (``trusted``: Origin is the station's page), ``status`` (the snapshot), ``reply``
 (``id``, ``ok``, ``error`` or the result), ``push_result`` (``id``, per-car ``results``) and
-``audit`` (one entry). One push at a time, station-wide. There is no operation that publishes
-an arbitrary topic.
+``audit`` (``entries``: the entries the master published since the last one, summaries
+included). One push at a time, station-wide. There is no operation that publishes an
+arbitrary topic.
 
 Typed strictly and free of rclpy: ``node.py`` (``sats-station``) creates the master node and
 hands it to ``serve``.
@@ -54,6 +65,11 @@ SEND_TIMEOUT_S = 2.0  # a client that cannot take a frame in this long is droppe
 PUSH_RESULT_TIMEOUT_S = 60.0
 MAX_REFUSALS_PER_CONNECTION = 20  # then the connection is closed (keeps the audit log readable)
 MAX_MESSAGE_BYTES = 64 * 1024
+MAX_ESTOP_BODY_BYTES = 4096  # what of an HTTP e-stop's body is read (after the stop) for the log
+ESTOP_BODY_TIMEOUT_S = 1.0  # a body that does not come in this long is not waited for
+# aiohttp's limits on a request line and a header (8190 bytes by default): a longer one is
+# refused with 400. The e-stop stops before they are read, but its log wants the header.
+MAX_HEADER_BYTES = 64 * 1024
 DEFAULT_PORT = 8080
 MIN_TOKEN_LENGTH = 8
 _PLAIN_HOST = re.compile(r"^[A-Za-z0-9.\-]+(:\d{1,5})?$|^\[[0-9A-Fa-f:.]+\](:\d{1,5})?$")
@@ -62,7 +78,7 @@ _PLAIN_HOST = re.compile(r"^[A-Za-z0-9.\-]+(:\d{1,5})?$|^\[[0-9A-Fa-f:.]+\](:\d{
 class MasterApi(Protocol):
     """What the server uses of ``MasterNode`` (all thread-safe there)."""
 
-    def estop(self, who: str) -> AuditEntry: ...
+    def stop_now(self) -> float: ...
     def request_arm(self, who: str) -> str: ...
     def confirm_arm(self, challenge: str, who: str) -> bool: ...
     def push(
@@ -70,11 +86,9 @@ class MasterApi(Protocol):
     ) -> concurrent.futures.Future[dict[str, dict[str, str]]]: ...
     def update_param(self, who: str) -> None: ...
     def snapshot(self) -> dict[str, Any]: ...
-    def add_audit_listener(self, listener: Callable[[AuditEntry], None]) -> None: ...
-
-    # MasterNode has no public method to record a refused attempt; its private ``_log`` is the
-    # one that appends to the audit, publishes /station/audit (bags) and tells the listeners.
+    def add_audit_listener(self, listener: Callable[[list[AuditEntry]], None]) -> None: ...
     def log(self, who: str, operation: str, detail: str, ok: bool) -> AuditEntry: ...
+    def record_refused(self, who: str, operation: str, reason: str) -> AuditEntry: ...
 
 
 @dataclass(eq=False)
@@ -111,12 +125,86 @@ def _peer(request: web.BaseRequest) -> str:
     return request.remote or "?"
 
 
+async def _read_at_most(request: web.BaseRequest, limit: int, timeout_s: float) -> bytes:
+    """Up to ``limit`` bytes of the body, waiting at most ``timeout_s`` (a client may announce
+    a body it never sends); what came by then."""
+    chunks: list[bytes] = []
+    size = 0
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    with contextlib.suppress(Exception):  # a broken body is a body not read
+        while size < limit and not request.content.at_eof():
+            left = deadline - loop.time()
+            if left <= 0:
+                break
+            chunk = await asyncio.wait_for(request.content.read(limit - size), left)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    return b"".join(chunks)
+
+
 def _read_share_text(package: str, relative: str) -> str:
     """A file of an installed ROS package's share folder, or '' when it cannot be found."""
     try:
         return (Path(get_package_share_directory(package)) / relative).read_text(encoding="utf-8")
     except (LookupError, OSError):
         return ""
+
+
+class EstopFirst(asyncio.Protocol):
+    """aiohttp's protocol for one connection, with the e-stop taken before aiohttp sees it.
+
+    When the first bytes of a request are ``POST /api/estop``, ``on_estop`` runs (it stops
+    the cars) and only then are the bytes handed on; aiohttp may still refuse the headers
+    (400), and the station logs the e-stop either way (``Station._estop_seen``). A request is
+    recognised at the start of the connection and at the start of each later read (clients
+    write a request head at once); one split or pipelined otherwise still stops once aiohttp
+    has parsed it (the handler calls ``stop_now`` again for it).
+    """
+
+    def __init__(
+        self,
+        inner: asyncio.Protocol,
+        on_estop: Callable[[asyncio.BaseTransport], None],
+        on_lost: Callable[[asyncio.BaseTransport], None],
+    ) -> None:
+        self.inner = inner
+        self._on_estop = on_estop
+        self._on_lost = on_lost
+        self._transport: asyncio.BaseTransport | None = None
+        self._partial = b""  # a read too short to tell, e.g. b"POS"
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self._transport = transport
+        self.inner.connection_made(transport)
+
+    def data_received(self, data: bytes) -> None:
+        head = self._partial + data[:64] if self._partial else data[:64]
+        self._partial = b""
+        if security.estop_request_line(head) and self._transport is not None:
+            # A master that cannot publish (the process stopping) must not cost the request:
+            # the handler then tries again and answers for it.
+            with contextlib.suppress(Exception):
+                self._on_estop(self._transport)
+        elif security.could_be_estop_request_line(head):
+            self._partial = head
+        self.inner.data_received(data)
+
+    def eof_received(self) -> bool | None:
+        return self.inner.eof_received()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.inner.connection_lost(exc)
+        if self._transport is not None:
+            self._on_lost(self._transport)
+
+    def pause_writing(self) -> None:
+        self.inner.pause_writing()
+
+    def resume_writing(self) -> None:
+        self.inner.resume_writing()
 
 
 class Station:
@@ -136,6 +224,13 @@ class Station:
         self._tasks: set[asyncio.Task[Any]] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stopping = False
+        # HTTP e-stops stopped on their first bytes whose handler has not run yet, by
+        # connection, with the peer and when (EstopFirst).
+        self._estops_seen: dict[asyncio.BaseTransport, tuple[str, float]] = {}
+        # The last snapshot (made at most once per status period, for the pages and for
+        # /api/status alike) and when it was made, loop time.
+        self._snapshot_text = ""
+        self._snapshot_at = -math.inf
         # One push at a time, station-wide: MasterNode runs a push and its per-car parts on one
         # pool of 4 workers, so 4 pushes at once would hold every worker waiting for parts that
         # can never start (a deadlock of every later push). Also keeps pushes in order.
@@ -223,27 +318,94 @@ class Station:
     async def _api_schema(self, request: web.Request) -> web.Response:
         return web.Response(text=self._schema, content_type="application/json")
 
+    def _snapshot(self) -> str:
+        """The master's snapshot as JSON, made at most once per status period."""
+        loop = asyncio.get_running_loop()
+        if loop.time() - self._snapshot_at >= STATUS_PERIOD_S * 0.9 or not self._snapshot_text:
+            self._snapshot_text = dumps(self.master.snapshot())
+            self._snapshot_at = loop.time()
+        return self._snapshot_text
+
     async def _api_status(self, request: web.Request) -> web.Response:
-        return web.Response(text=dumps(self.master.snapshot()), content_type="application/json")
+        return web.Response(text=self._snapshot(), content_type="application/json")
+
+    # E-stop over HTTP -----------------------------------------------------------------------
+
+    def _estop_seen(self, transport: asyncio.BaseTransport) -> None:
+        """EstopFirst saw ``POST /api/estop``: stop now; who asked is logged later."""
+        stopped_s = self.master.stop_now()
+        peername = transport.get_extra_info("peername")
+        peer = (
+            f"{security.url_host(str(peername[0]))}:{peername[1]}"
+            if isinstance(peername, tuple) and len(peername) >= 2
+            else "?"
+        )
+        self._estops_seen[transport] = (peer, stopped_s)
+
+    def _connection_lost(self, transport: asyncio.BaseTransport) -> None:
+        """A connection closed with an e-stop no handler took: aiohttp refused the request."""
+        seen = self._estops_seen.pop(transport, None)
+        if seen is not None:
+            peer, _ = seen
+            self.master.log(
+                security.who("http", peer, "unread"),
+                "estop",
+                "all cars; not understood: the request after its first line "
+                "(refused by the HTTP parser)",
+                True,
+            )
 
     async def _api_estop(self, request: web.Request) -> web.Response:
-        """E-stop for anyone who reaches the port: no token, any Origin (logged with both)."""
-        auth = request.headers.get("Authorization", "")
-        given = auth[len("Bearer ") :] if auth.startswith("Bearer ") else None
+        """E-stop for anyone who reaches the port: no token, any Origin (logged with both).
+
+        The cars are stopped before anything of the request is read: by EstopFirst on its
+        first bytes, else here, first. Then the token (``Authorization: Bearer T``, or
+        ``token`` in a JSON body), the Origin and the body are read, each as well as it goes,
+        and the e-stop is logged with what could not be read.
+        """
+        seen = self._estops_seen.pop(request.transport, None) if request.transport else None
+        stopped_s = seen[1] if seen is not None else self.master.stop_now()
+        notes: list[str] = []
+        try:
+            who = await self._http_estop_who(request, notes)
+        except Exception as err:  # nothing of the request may fail the e-stop's answer
+            who = security.who("http", _peer(request), "unread")
+            notes.append(f"request: {type(err).__name__}")
+        detail = "all cars" + ("; not understood: " + "; ".join(notes) if notes else "")
+        self.master.log(who, "estop", detail, True)
+        return web.Response(
+            text=dumps({"ok": True, "time_s": stopped_s, "not_understood": notes}),
+            content_type="application/json",
+        )
+
+    async def _http_estop_who(self, request: web.Request, notes: list[str]) -> str:
+        given, note = security.bearer(request.headers.get("Authorization"))
+        if note:
+            notes.append(note)
+        body = await _read_at_most(request, MAX_ESTOP_BODY_BYTES, ESTOP_BODY_TIMEOUT_S)
+        if given is None and body.strip():
+            frame = security.read_frame(body)
+            if frame.problem:
+                notes.append("body: " + frame.problem.replace("frame ", "", 1))
+            given = frame.data.get("token")
+            note = security.token_note(given)
+            if note:
+                notes.append(note)
         state = security.token_state(given, self.token) if given is not None else "none"
         origin = request.headers.get("Origin")
         foreign = origin if origin is not None and not self.policy.origin_allowed(origin) else None
-        entry = self.master.estop(security.who("http", _peer(request), state, foreign))
-        return web.Response(
-            text=dumps({"ok": True, "time_s": entry.time_s}), content_type="application/json"
-        )
+        return security.who("http", _peer(request), state, foreign)
 
     # WebSocket ------------------------------------------------------------------------------
 
     async def _ws(self, request: web.Request) -> web.WebSocketResponse:
         origin = request.headers.get("Origin")
         trusted = self.policy.origin_allowed(origin)
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_MESSAGE_BYTES)
+        # Text frames as bytes: one that is not UTF-8 is read here (an e-stop in it still
+        # stops) instead of aiohttp closing the connection on it.
+        ws = web.WebSocketResponse(
+            heartbeat=10.0, max_msg_size=MAX_MESSAGE_BYTES, decode_text=False
+        )
         await ws.prepare(request)
         client = Client(ws, _peer(request), origin, trusted)
         self.clients.add(client)
@@ -257,12 +419,13 @@ class Station:
                 },
             )
             async for msg in ws:
-                if msg.type == WSMsgType.TEXT:
-                    await self._on_message(client, msg.data)
-                elif msg.type == WSMsgType.BINARY:
-                    await self._send(client, {"type": "reply", "ok": False, "error": "text only"})
+                if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
+                    await self._on_message(client, msg.data, msg.type == WSMsgType.BINARY)
                 if client.refusals >= MAX_REFUSALS_PER_CONNECTION:
                     await ws.close(code=1008, message=b"too many refused operations")
+                # One frame per connection per turn of the loop: a connection with many queued
+                # frames does not hold the loop (and another connection's e-stop) meanwhile.
+                await asyncio.sleep(0)
         finally:
             self.clients.discard(client)
         return ws
@@ -271,12 +434,20 @@ class Station:
         origin = None if client.trusted else (client.origin or "-")
         return security.who("ws", client.peer, token, origin)
 
-    async def _on_message(self, client: Client, text: str) -> None:
-        try:
-            data = json.loads(text)
-        except ValueError:
-            data = None
-        if not isinstance(data, dict):
+    async def _on_message(self, client: Client, raw: bytes | str, binary: bool = False) -> None:
+        frame = security.read_frame(raw)
+        if frame.estop:
+            # First: any client, any origin, any token, any shape. Then who, as it came.
+            stopped_s = self.master.stop_now()
+            await self._ws_estop_logged(client, frame, stopped_s)
+            return
+        data = frame.data
+        if binary:
+            await self._send(client, {"type": "reply", "ok": False, "error": "text only"})
+            return
+        if frame.problem:
+            client.refusals += 1
+            self.master.record_refused(self._who(client, "none"), "?", frame.problem)
             error = "expected a JSON object"
             await self._send(client, {"type": "reply", "ok": False, "error": error})
             return
@@ -286,12 +457,6 @@ class Station:
         async def reply(ok: bool, **fields: Any) -> None:
             await self._send(client, {"type": "reply", "id": req_id, "op": op, "ok": ok, **fields})
 
-        if op == "estop":
-            # Any client, any origin, any token (recorded as it came).
-            token = security.token_state(data["token"], self.token) if "token" in data else "none"
-            entry = self.master.estop(self._who(client, token))
-            await reply(True, time_s=entry.time_s)
-            return
         token = security.token_state(data.get("token"), self.token)
         if op not in security.CONTROL_OPS:
             reason = "unknown operation"
@@ -304,7 +469,7 @@ class Station:
         if reason:
             client.refusals += 1
             who = self._who(client, token)
-            self.master.log(who, security.short_op(op), f"refused: {reason}", False)
+            self.master.record_refused(who, security.short_op(op), reason)
             await reply(False, error=f"refused: {reason}")
             return
         who = self._who(client, token)
@@ -323,6 +488,25 @@ class Station:
         elif op == "push":
             await self._push(client, data, who, reply, req_id)
 
+    async def _ws_estop_logged(
+        self, client: Client, frame: security.Frame, stopped_s: float
+    ) -> None:
+        """After a WebSocket e-stop: log who asked and what could not be read; reply."""
+        data = frame.data
+        req_id = data.get("id") if isinstance(data.get("id"), int | str) else None
+        notes = [frame.problem] if frame.problem else []
+        if "token" in data:
+            token = security.token_state(data["token"], self.token)
+            note = security.token_note(data["token"])
+            if note:
+                notes.append(note)
+        else:
+            token = "none"
+        detail = "all cars" + ("; not understood: " + "; ".join(notes) if notes else "")
+        self.master.log(self._who(client, token), "estop", detail, True)
+        reply = {"type": "reply", "id": req_id, "op": "estop", "ok": True, "time_s": stopped_s}
+        await self._send(client, reply)
+
     async def _push(
         self,
         client: Client,
@@ -340,7 +524,7 @@ class Station:
             return
         if self._push_in_flight:
             reason = "another push is in progress: wait for its results"
-            self.master.log(who, "push", f"refused: {reason}", False)
+            self.master.record_refused(who, "push", reason)
             await reply(False, error=f"refused: {reason}")
             return
         try:
@@ -401,8 +585,8 @@ class Station:
         next_at = loop.time()
         while True:
             if any(c.trusted for c in self.clients):
-                snapshot = self.master.snapshot()
-                self._broadcast(dumps({"type": "status", "time_s": time.time(), **snapshot}))
+                snapshot = self._snapshot()
+                self._broadcast(f'{{"type":"status","time_s":{time.time()!r},{snapshot[1:]}')
             next_at += STATUS_PERIOD_S
             delay = next_at - loop.time()
             if delay < 0:  # fell behind (a loaded machine): restart the schedule, no burst
@@ -418,11 +602,12 @@ class Station:
     def _push_finished(self) -> None:
         self._push_in_flight = False
 
-    def _audit_from_any_thread(self, entry: AuditEntry) -> None:
+    def _audit_from_any_thread(self, entries: list[AuditEntry]) -> None:
+        """The master published a batch of audit entries (at most 5 a second): one frame."""
         loop = self._loop
         if loop is None or self._stopping:
             return
-        text = dumps({"type": "audit", **entry.as_dict()})
+        text = dumps({"type": "audit", "entries": [e.as_dict() for e in entries]})
         with contextlib.suppress(RuntimeError):  # the loop closed under us at shutdown
             loop.call_soon_threadsafe(self._broadcast, text)
 
@@ -493,24 +678,50 @@ def bind_socket(host: str, port: int) -> socket.socket:
     return sock
 
 
+class Site:
+    """A serving station: its aiohttp runner and the listening server around it."""
+
+    def __init__(self, runner: web.AppRunner, server: asyncio.AbstractServer) -> None:
+        self.runner = runner
+        self.server = server
+
+    async def cleanup(self) -> None:
+        self.server.close()  # no new connection; the runner closes the open ones
+        await self.runner.cleanup()
+
+
 async def start_site(
     master: MasterApi,
     host: str,
     sock: socket.socket,
     token: str,
     allow_origin: tuple[str, ...] = (),
-) -> tuple[web.AppRunner, str]:
-    """Start serving the station on ``sock``; returns the runner (to clean up) and the URL."""
+) -> tuple[Site, str]:
+    """Start serving the station on ``sock``; returns the site (to clean up) and the URL."""
     port = int(sock.getsockname()[1])
     local = security.names([socket.gethostname(), socket.getfqdn()])
     policy = security.OriginPolicy(host, port, local, allow_origin)
     station = Station(master, policy, token)
-    runner = web.AppRunner(station.app, handle_signals=False, access_log=None)
+    runner = web.AppRunner(
+        station.app,
+        handle_signals=False,
+        access_log=None,
+        max_line_size=MAX_HEADER_BYTES,
+        max_field_size=MAX_HEADER_BYTES,
+    )
     await runner.setup()
-    await web.SockSite(runner, sock).start()
+    handler_factory = runner.server
+    assert handler_factory is not None
+    # Not web.SockSite: every connection's protocol is wrapped so that an e-stop is seen on
+    # its first bytes (EstopFirst). The runner still tracks and closes the connections.
+    server = await asyncio.get_running_loop().create_server(
+        lambda: EstopFirst(handler_factory(), station._estop_seen, station._connection_lost),
+        sock=sock,
+        backlog=128,
+    )
     wildcard = host in security.WILDCARD_HOSTS
     shown = security.url_host(socket.gethostname() if wildcard else host)
-    return runner, f"http://{shown}:{port}/"
+    return Site(runner, server), f"http://{shown}:{port}/"
 
 
 async def serve(master: MasterApi, args: argparse.Namespace, sock: socket.socket) -> int:
@@ -520,7 +731,7 @@ async def serve(master: MasterApi, args: argparse.Namespace, sock: socket.socket
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     port = int(sock.getsockname()[1])
-    runner, url = await start_site(master, args.host, sock, args.token, tuple(args.allow_origin))
+    site, url = await start_site(master, args.host, sock, args.token, tuple(args.allow_origin))
     try:
         print(f"sats-station: {url}", flush=True)
         print(f"token: {args.token}", flush=True)
@@ -534,7 +745,7 @@ async def serve(master: MasterApi, args: argparse.Namespace, sock: socket.socket
             )
         await stop.wait()
     finally:
-        await runner.cleanup()
+        await site.cleanup()
     return 0
 
 
@@ -566,7 +777,7 @@ class BackgroundStation:
     async def _main(self) -> None:
         self._stop = asyncio.Event()
         try:
-            runner, self.url = await start_site(self.master_api, self._host, self._sock, self.token)
+            site, self.url = await start_site(self.master_api, self._host, self._sock, self.token)
         except Exception as err:  # reported to the constructor, which raises it
             self._error = err
             self._ready.set()
@@ -575,7 +786,7 @@ class BackgroundStation:
         try:
             await self._stop.wait()
         finally:
-            await runner.cleanup()
+            await site.cleanup()
 
     def stop(self) -> None:
         if self._stop is not None:

@@ -83,7 +83,7 @@ def test_page_shows_the_alarm_bits_and_the_monitors_verdict(
     import rclpy
     from playwright.sync_api import expect, sync_playwright
     from rclpy.executors import SingleThreadedExecutor
-    from test_web_page import CHROMIUM, CHROMIUM_ARGS
+    from station_fleet import CHROMIUM, CHROMIUM_ARGS
 
     from helpers.ros import start_process, stop_process, wait_for
     from sats_car_msgs.msg import CarStatus

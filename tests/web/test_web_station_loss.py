@@ -23,7 +23,7 @@ NEUTRAL = (1_500_000, 1_500_000)
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["SIGKILL", "SIGSTOP"])
 def test_station_loss_stops_every_car(ros_context: Any, tmp_path: Path, sig: int) -> None:
-    from test_web_page import CARS, Fleet
+    from station_fleet import CARS, Fleet
 
     # The car's watchdog as on the car; the stale-sensor and missed-tick stops are relaxed, since
     # the test's feeder thread and four controllers on two cores must not be what stops them.

@@ -1,6 +1,8 @@
 // sats ground station page: plain JavaScript, no build step, no outside resources.
 // Talks to sats-station over one WebSocket (/ws); e-stop also goes over plain HTTP
 // (POST /api/estop), which needs nothing, so it works even when the WebSocket is down.
+// The e-stop is wired up first, before anything that reads the URL, the token or the
+// station's answers: nothing after it can keep the button and the keys from sending.
 'use strict';
 
 (() => {
@@ -22,6 +24,7 @@
     lastStatusAt: 0,
     statusCount: 0,
     estopsInFlight: 0,       // HTTP e-stops sent and not answered yet
+    lastEstop: null,         // the latest e-stop's report: what each path did
     auditKey: '',
     armChallenge: null,
     armTimer: null,
@@ -58,49 +61,109 @@
     if (c.textContent !== text) c.textContent = text;
   }
 
-  // Token: typed in, or passed once in the URL fragment (#token=...), kept for this tab only.
-  (function initToken() {
-    const m = location.hash.match(/(?:^#|&)token=([^&]+)/);
-    if (m) {
-      sessionStorage.setItem(TOKEN_KEY, decodeURIComponent(m[1]));
-      history.replaceState(null, '', location.pathname + location.search);
-    }
-    $('token').value = sessionStorage.getItem(TOKEN_KEY) || '';
-  })();
-  $('token').addEventListener('change', () => {
-    sessionStorage.setItem(TOKEN_KEY, token());
-    checkToken();
-  });
+  // E-stop: at all times, both paths at once ------------------------------------------------
+  // The token only changes what the station logs (it stops for anyone), so it is sent in
+  // JSON, which can carry any text, never in a header (a header must be ISO-8859-1: a
+  // typographic quote makes fetch refuse it, and é reaches the station as a byte that is not
+  // UTF-8); and cut to this length, so that the request stays small.
+  const ESTOP_TOKEN_CHARS = 256;
+  const ESTOP_REPLY_TIMEOUT_MS = 3000;
+  const KEEPALIVE_ESTOPS = 4;  // keepalive requests share a 64 KiB quota: the rest go plainly
 
-  // E-stop: at all times, both paths at once --------------------------------------------------
+  function estopToken() {
+    try {
+      const t = String($('token').value).trim();
+      return t.length > ESTOP_TOKEN_CHARS ? t.slice(0, ESTOP_TOKEN_CHARS) : t;
+    } catch (err) {
+      return '';
+    }
+  }
+
+  function wsReply(id, timeoutMs) {
+    return new Promise((resolve) => {
+      const timer = setTimeout(() => {
+        state.pending.delete(id);
+        resolve({ ok: false, error: `no answer in ${timeoutMs / 1000} s` });
+      }, timeoutMs);
+      state.pending.set(id, (msg) => { clearTimeout(timer); resolve(msg); });
+    });
+  }
+
+  // Sends first, on both paths, then shows what each did (nothing before the sends can throw).
   function estop(source) {
+    const t = estopToken();
+    const body = { source, ...(t ? { token: t } : {}) };
+    const report = { source, at: Date.now(), ws: 'unsent', wsText: 'not connected', http: 'unsent', httpText: '' };
+    state.lastEstop = report;
+    const ws = state.ws;
+    try {
+      if (ws && ws.readyState === WebSocket.OPEN) {
+        const id = state.nextId++;
+        ws.send(JSON.stringify({ op: 'estop', id, ...body }));
+        report.ws = 'sending';
+        wsReply(id, ESTOP_REPLY_TIMEOUT_MS).then((msg) => {
+          report.ws = msg.ok ? 'ok' : 'failed';
+          report.wsText = msg.ok ? '' : String(msg.error || 'refused');
+          showEstop(report);
+        });
+      }
+    } catch (err) {
+      report.ws = 'failed';
+      report.wsText = String(err);
+    }
+    try {
+      const keepalive = state.estopsInFlight < KEEPALIVE_ESTOPS;
+      const sent = fetch('/api/estop', { method: 'POST', keepalive, body: JSON.stringify(body) });
+      state.estopsInFlight += 1;
+      report.http = 'sending';
+      sent
+        .then((r) => {
+          if (!r.ok) throw new Error('HTTP ' + r.status);
+          report.http = 'ok';
+          report.httpText = '';
+        })
+        .catch((err) => {
+          report.http = 'failed';
+          report.httpText = String(err);
+        })
+        .finally(() => {
+          state.estopsInFlight -= 1;
+          showEstop(report);
+        });
+    } catch (err) {
+      report.http = 'failed';
+      report.httpText = String(err);
+    }
+    // Only now the page itself.
+    showEstop(report);
     const btn = $('estop');
     btn.classList.add('flash');
     setTimeout(() => btn.classList.remove('flash'), 300);
     if ($('arm-dialog').open) closeArm();
-    let overWs = false;
-    const t = token();
-    if (state.ws && state.ws.readyState === WebSocket.OPEN) {
-      try {
-        state.ws.send(JSON.stringify({ op: 'estop', id: state.nextId++, source, ...(t ? { token: t } : {}) }));
-        overWs = true;
-      } catch (err) { /* the HTTP request below still goes */ }
-    }
-    const headers = { 'Content-Type': 'application/json' };
-    if (t) headers.Authorization = 'Bearer ' + t;
-    state.estopsInFlight += 1;
-    fetch('/api/estop', { method: 'POST', keepalive: true, headers, body: JSON.stringify({ source }) })
-      .finally(() => { state.estopsInFlight -= 1; })
-      .then((r) => {
-        if (!r.ok) throw new Error('HTTP ' + r.status);
-        showBanner('E-stop sent at ' + clock() + ' (' + source + ')', 'bad');
-      })
-      .catch((err) => {
-        showBanner(overWs
-          ? 'E-stop sent over the WebSocket; the HTTP path failed: ' + err
-          : 'E-STOP NOT SENT: ' + err + ' (station unreachable: stop the cars by hand)', 'bad');
-      });
   }
+
+  const PATH_TEXT = { ok: 'got through', sending: 'sending…', failed: 'FAILED', unsent: 'not sent' };
+  function showEstop(report) {
+    if (report !== state.lastEstop) return;  // a later e-stop is on show
+    const box = $('estop-report');
+    const paths = [['ws', 'WebSocket'], ['http', 'HTTP']];
+    for (const [key, name] of paths) {
+      const node = $('estop-' + key);
+      const why = report[key + 'Text'];
+      node.dataset.state = report[key];
+      node.textContent = `${name}: ${PATH_TEXT[report[key]]}${why ? ' (' + why + ')' : ''}`;
+    }
+    const states = [report.ws, report.http];
+    const when = clock(report.at / 1000) + ' (' + report.source + ')';
+    let title;
+    if (states.includes('ok')) title = 'E-stop sent at ' + when + ': the station has it';
+    else if (states.includes('sending')) title = 'E-stop sent at ' + when + ': waiting for the station';
+    else title = 'E-STOP NOT SENT at ' + when + ': the station is unreachable, stop the cars by hand';
+    $('estop-title').textContent = title;
+    box.dataset.state = states.includes('ok') ? 'ok' : states.includes('sending') ? 'sending' : 'failed';
+    box.hidden = false;
+  }
+
   // On press, as a physical e-stop: a mouse click's release comes ~100 ms after the press.
   // The click that follows the press is not sent again; a keyboard "click" (Enter) still is.
   let pressedAt = -Infinity;
@@ -132,6 +195,30 @@
   document.addEventListener('keyup', (e) => {
     if (isSpace(e) && !isTextEntry(e.target)) e.preventDefault(); // no button "click" on Space
   }, true);
+  window.satsStation = { state, estop }; // for the browser tests and the console
+
+  // Token: typed in, or passed once in the URL fragment (#token=...), kept for this tab only.
+  // A link can hold anything (a planted one too): whatever it holds is only ever text in the
+  // field, it is never needed to stop, and a fragment that is not valid percent-encoding is
+  // taken as it is.
+  (function initToken() {
+    try {
+      const m = location.hash.match(/(?:^#|&)token=([^&]*)/);
+      if (m) {
+        let given = m[1];
+        try { given = decodeURIComponent(given); } catch (err) { /* as it is */ }
+        history.replaceState(null, '', location.pathname + location.search);
+        sessionStorage.setItem(TOKEN_KEY, given);
+      }
+      $('token').value = sessionStorage.getItem(TOKEN_KEY) || '';
+    } catch (err) {
+      $('token-state').textContent = 'token not restored: ' + err;
+    }
+  })();
+  $('token').addEventListener('change', () => {
+    try { sessionStorage.setItem(TOKEN_KEY, token()); } catch (err) { /* this tab only, then */ }
+    checkToken();
+  });
 
   // WebSocket -------------------------------------------------------------------------------
   function connect() {
@@ -187,8 +274,11 @@
         handler(msg);
       }
     } else if (msg.type === 'audit') {
-      if (msg.operation === 'estop') showBanner('E-stop by ' + msg.who + ' at ' + clock(msg.time_s), 'bad');
-      else if (msg.operation === 'arm' && msg.ok) showBanner('Armed by ' + msg.who + ' at ' + clock(msg.time_s));
+      // A batch (the master publishes at most 5 a second); the latest e-stop or arm shows.
+      for (const e of msg.entries || []) {
+        if (e.operation === 'estop') showBanner('E-stop by ' + e.who + ' at ' + clock(e.time_s), 'bad');
+        else if (e.operation === 'arm' && e.ok) showBanner('Armed by ' + e.who + ' at ' + clock(e.time_s));
+      }
     }
   }
 
@@ -240,7 +330,7 @@
     }
     $('no-cars').hidden = msg.cars.length > 0;
     setText($('car-count'), msg.cars.length ? `(${msg.cars.length})` : '');
-    renderAudit(msg.audit || []);
+    renderAudit(msg.audit || [], msg.audit_counts);
     renderMonitor(msg.monitor);
     updateTargets();
   }
@@ -362,7 +452,11 @@
     else if (cell.firstChild && cell.firstChild.nodeType === Node.TEXT_NODE) cell.firstChild.remove();
   }
 
-  function renderAudit(entries) {
+  function renderAudit(entries, counts) {
+    if (counts) {
+      setText($('audit-counts'), `since the start: ${counts.estop} e-stops, ${counts.refused} refused, ` +
+        `${counts.other} other; ${counts.not_listed} only counted (over 20 a second)`);
+    }
     const last = entries[entries.length - 1];
     const key = entries.length + ':' + (last ? last.time_s : '');
     if (key === state.auditKey) return;
@@ -370,8 +464,10 @@
     const list = $('audit');
     list.replaceChildren();
     for (const e of [...entries].reverse()) {
-      const text = `${clock(e.time_s)}  ${e.operation}  ${e.ok ? 'ok' : 'REFUSED'}  by ${e.who}${e.detail ? '  — ' + e.detail : ''}`;
-      list.append(el('li', { class: e.ok ? 'ok' : 'refused', text }));
+      const summary = e.operation === 'summary';
+      const outcome = summary ? '' : e.ok ? '  ok' : '  REFUSED';
+      const text = `${clock(e.time_s)}  ${e.operation}${outcome}  by ${e.who}${e.detail ? '  — ' + e.detail : ''}`;
+      list.append(el('li', { class: summary ? 'summary' : e.ok ? 'ok' : 'refused', text }));
     }
   }
 
@@ -624,5 +720,4 @@
     })
     .catch((err) => pushMessage('Could not load the form: ' + err, true));
   connect();
-  window.satsStation = { state, estop }; // for the browser tests and the console
 })();
