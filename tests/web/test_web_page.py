@@ -249,7 +249,12 @@ def test_no_token_wrong_token_or_foreign_origin_change_nothing_but_estop_works(
     assert wait_for(fleet.all_neutral, STOP_DEADLINE_S)
     before = {c: fleet.params(c, ["kp", "kd"]) for c in CARS}
     assert all(b[0] != 2.5 for b in before.values())
-    refused_before = len([e for e in fleet.audit if not e["ok"]])
+    # Refusals of clients (not, say, the string monitor's alarm, which the driving in the
+    # tests before this one may raise while it runs).
+    def refusals() -> list[dict[str, Any]]:
+        return [e for e in fleet.audit if not e["ok"] and e["who"].startswith("web ")]
+
+    refused_before = len(refusals())
 
     # 1. The station's own page, with no token, then a wrong one: arm and push are refused.
     open_station(page, fleet, None)
@@ -310,7 +315,7 @@ def test_no_token_wrong_token_or_foreign_origin_change_nothing_but_estop_works(
 
         # Every refused attempt is on /station/audit with who tried and why.
         def refused() -> list[dict[str, Any]]:
-            return [e for e in fleet.audit if not e["ok"]][refused_before:]
+            return refusals()[refused_before:]
 
         # The page: push and arm with no token, then the token check, push and arm with a
         # wrong one; the scripts and the foreign page: every forged operation.
