@@ -351,7 +351,7 @@ class Station:
                 security.who("http", peer, "unread"),
                 "estop",
                 "all cars; not understood: the request after its first line "
-                "(refused by the HTTP parser)",
+                "(refused by the HTTP parser, or the client left first)",
                 True,
             )
 
@@ -585,8 +585,10 @@ class Station:
         next_at = loop.time()
         while True:
             if any(c.trusted for c in self.clients):
+                # The cached snapshot's text with two fields in front (not dumped again).
                 snapshot = self._snapshot()
-                self._broadcast(f'{{"type":"status","time_s":{time.time()!r},{snapshot[1:]}')
+                rest = "," + snapshot[1:] if len(snapshot) > 2 else "}"
+                self._broadcast(f'{{"type":"status","time_s":{time.time()!r}{rest}')
             next_at += STATUS_PERIOD_S
             delay = next_at - loop.time()
             if delay < 0:  # fell behind (a loaded machine): restart the schedule, no burst

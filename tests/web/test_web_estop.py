@@ -295,3 +295,39 @@ def test_estop_under_a_flood_stops_every_car_within_250_ms(fleet: Fleet, via: st
     summaries = [e for e in published if e["operation"] == "summary"]
     assert summaries, published[-5:]
     assert len(refused) <= 20 * (result["duration_s"] + 3), (len(refused), result)
+
+
+def test_the_master_stops_on_a_path_of_its_own(ros_context: Any) -> None:
+    """``stop_now`` needs no lock the fleet's callbacks hold, and no "on" goes out after it."""
+    from sats_car_ros.master_node import MasterNode
+
+    node = MasterNode(context=ros_context)
+    try:
+        sent: list[bool] = []
+        node.pub_master.publish = lambda msg: sent.append(msg.master_on)  # type: ignore[method-assign]
+        node.state.master_on = True  # armed
+        # A status callback (or a snapshot) holds the fleet's lock in another thread.
+        held, release = threading.Event(), threading.Event()
+
+        def hold() -> None:
+            with node._lock:
+                held.set()
+                release.wait(10)
+
+        holder = threading.Thread(target=hold)
+        holder.start()
+        assert held.wait(5)
+        try:
+            t0 = time.monotonic()
+            node.stop_now()
+            assert time.monotonic() - t0 < 0.5, "the e-stop waited for the fleet's lock"
+        finally:
+            release.set()
+            holder.join()
+        # A heartbeat that read "on" just before the e-stop publishes after it: it must say
+        # off (an off -> on is what re-arms a car).
+        node._publish_master(True)
+        assert sent == [False, False]
+        assert node.snapshot()["master_on"] is False
+    finally:
+        node.destroy_node()
