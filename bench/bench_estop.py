@@ -109,6 +109,10 @@ class Series:
         return p99(self.all_ms) <= 100.0 and self.misses == 0
 
 
+class NotArmedError(Exception):
+    """The fleet would not arm: the rounds end there."""
+
+
 class Feeder:
     """The cars' sensor hubs: SensorData at 50 Hz, speed below the command (PWM forward)."""
 
@@ -166,6 +170,7 @@ class Bench:
         self.feeder = Feeder(self.cars)
         self.url = ""
         self.goal_met = False
+        self.incomplete = ""
         self.flooder: asyncio.subprocess.Process | None = None
         self.flood_lines: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
         self.bursts: list[dict[str, Any]] = []
@@ -320,7 +325,9 @@ class Bench:
         return page
 
     async def _arm(self) -> bool:
-        for _ in range(3):
+        # A car that latched meanwhile (on a saturated machine: a stalled tick or sensor frame)
+        # takes the next off -> on; a few tries before giving up.
+        for _ in range(6):
             challenge = await self.call("arm_request")
             confirmed = await self.call("arm_confirm", challenge=challenge.get("challenge", ""))
             deadline = time.monotonic() + 5.0
@@ -345,7 +352,7 @@ class Bench:
     ) -> None:
         args = self.args
         if not await self._arm():
-            raise SystemExit(f"bench: the fleet would not arm (round {n}): {self.pwm_state()}")
+            raise NotArmedError(f"bench: the fleet would not arm (round {n}): {self.pwm_state()}")
         if flood:
             await self._flood_until_half()
         await asyncio.sleep(random.uniform(0.0, 0.02))
@@ -386,10 +393,16 @@ class Bench:
         flooded = Series("under flood")
         started = time.monotonic()
         load_before = load()
+        self.incomplete = ""
         for n in range(args.count):
-            await self._round(http, page, idle, n, flood=False)
-            if args.flood:
-                await self._round(http, page, flooded, n, flood=True)
+            try:
+                await self._round(http, page, idle, n, flood=False)
+                if args.flood:
+                    await self._round(http, page, flooded, n, flood=True)
+            except NotArmedError as err:  # the figures so far are still figures: print them
+                self.incomplete = str(err)
+                print(self.incomplete, flush=True)
+                break
             if (n + 1) % (10 if args.flood else 100) == 0:
                 print(
                     f"  {n + 1}/{args.count} rounds, {time.monotonic() - started:.0f} s", flush=True
@@ -428,6 +441,8 @@ class Bench:
         self.goal_met = judged.met()
         verdict = "met" if self.goal_met else "NOT met"
         print(f"  goal p99 <= 100 ms and zero missed ({judged.name}): {verdict}")
+        if self.incomplete:
+            print(f"  INCOMPLETE: {len(idle.all_ms)} rounds of {args.count}: {self.incomplete}")
 
     def pwm_state(self) -> dict[str, tuple[int, int]]:
         return {c: p.read_duty_ns() for c, p in self.pwm.items()}
@@ -480,6 +495,8 @@ def main() -> int:
             return 2
         finally:
             bench.close()
+    if bench.incomplete:
+        return 2
     return 0 if bench.goal_met else 1
 
 
