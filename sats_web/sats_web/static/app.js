@@ -93,7 +93,7 @@
   function estop(source) {
     const t = estopToken();
     const body = { source, ...(t ? { token: t } : {}) };
-    const report = { source, at: Date.now(), ws: 'unsent', wsText: 'not connected', http: 'unsent', httpText: '' };
+    const report = { source, at: Date.now(), sent: false, ws: 'unsent', wsText: 'not connected', http: 'unsent', httpText: '' };
     state.lastEstop = report;
     const ws = state.ws;
     try {
@@ -101,6 +101,8 @@
         const id = state.nextId++;
         ws.send(JSON.stringify({ op: 'estop', id, ...body }));
         report.ws = 'sending';
+        report.wsText = '';
+        report.sent = true;
         wsReply(id, ESTOP_REPLY_TIMEOUT_MS).then((msg) => {
           report.ws = msg.ok ? 'ok' : 'failed';
           report.wsText = msg.ok ? '' : String(msg.error || 'refused');
@@ -116,6 +118,7 @@
       const sent = fetch('/api/estop', { method: 'POST', keepalive, body: JSON.stringify(body) });
       state.estopsInFlight += 1;
       report.http = 'sending';
+      report.sent = true;
       sent
         .then((r) => {
           if (!r.ok) throw new Error('HTTP ' + r.status);
@@ -145,6 +148,14 @@
   const PATH_TEXT = { ok: 'got through', sending: 'sending…', failed: 'FAILED', unsent: 'not sent' };
   function showEstop(report) {
     if (report !== state.lastEstop) return;  // a later e-stop is on show
+    try {
+      renderEstop(report);
+    } catch (err) {
+      showBanner('E-stop sent; its report could not be shown: ' + err, 'bad');
+    }
+  }
+
+  function renderEstop(report) {
     const box = $('estop-report');
     const paths = [['ws', 'WebSocket'], ['http', 'HTTP']];
     for (const [key, name] of paths) {
@@ -158,6 +169,7 @@
     let title;
     if (states.includes('ok')) title = 'E-stop sent at ' + when + ': the station has it';
     else if (states.includes('sending')) title = 'E-stop sent at ' + when + ': waiting for the station';
+    else if (report.sent) title = 'E-STOP NOT CONFIRMED at ' + when + ': the station did not answer, stop the cars by hand';
     else title = 'E-STOP NOT SENT at ' + when + ': the station is unreachable, stop the cars by hand';
     $('estop-title').textContent = title;
     box.dataset.state = states.includes('ok') ? 'ok' : states.includes('sending') ? 'sending' : 'failed';
