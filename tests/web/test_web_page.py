@@ -249,6 +249,7 @@ def test_no_token_wrong_token_or_foreign_origin_change_nothing_but_estop_works(
     assert wait_for(fleet.all_neutral, STOP_DEADLINE_S)
     before = {c: fleet.params(c, ["kp", "kd"]) for c in CARS}
     assert all(b[0] != 2.5 for b in before.values())
+
     # Refusals of clients (not, say, the string monitor's alarm, which the driving in the
     # tests before this one may raise while it runs).
     def refusals() -> list[dict[str, Any]]:
