@@ -1,6 +1,8 @@
 """Set up the sats workspace: Python environment, ROS 2 Jazzy, and the colcon build.
 
-One idempotent step, run by both README commands (``make run`` and ``make test``):
+One idempotent step, run by both README commands (``make run`` and ``make test``) for a role:
+what the command at hand needs (``--role``: car, sim, station, research, test; each includes the
+smaller ones; ``make run`` asks for sim, ``make test`` for test, a car for car).
 
 * with a native ROS 2 Jazzy (``/opt/ros/jazzy/setup.bash``), build against it, in a ``.venv``
   that sees the system's ROS Python packages;
@@ -8,14 +10,15 @@ One idempotent step, run by both README commands (``make run`` and ``make test``
   ``requirements/constraints.txt``, repair the wheels' CMake files, then ``colcon build``;
 * on a machine neither serves (no native ROS and no wheels for it), stop with one sentence.
 
-Each stage records a fingerprint of its inputs and is skipped when nothing changed, so a second
-run costs a few seconds. Standard library only: this runs before anything is installed.
+Each stage records a fingerprint of its inputs (one per requirement file) and is skipped when
+nothing changed, so a second run costs a few seconds. Standard library only: this runs before anything is installed.
 """
 
 from __future__ import annotations
 
 import argparse
 import fcntl
+import functools
 import hashlib
 import os
 import platform
@@ -23,7 +26,7 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fix_wheel_cmake import fix_prefix
@@ -61,6 +64,7 @@ def wheels_supported(machine: str, system: str, version: tuple[int, int]) -> boo
     return system == "Linux" and machine.lower() in WHEEL_MACHINES and version in WHEEL_PYTHONS
 
 
+@functools.lru_cache(maxsize=None)
 def _python_version(exe: str) -> tuple[int, int] | None:
     try:
         out = subprocess.run(
@@ -136,36 +140,131 @@ def run(cmd: list[str], env: dict[str, str] | None = None, quiet: bool = False) 
         )
 
 
-def venv_python() -> Path:
-    return VENV / "bin" / "python"
+# The set-up's roles, smallest first; each installs the files of the roles before it, plus its
+# own requirements/ROLE.txt (and requirements/ROLE-ros.txt in wheels mode, where it exists).
+ROLES = ("car", "sim", "station", "research", "test")
+ROLE_HELP = {
+    "car": "a car's nodes only (sats-launch car): rclpy, numpy, pyserial, PyYAML",
+    "sim": "make run: the simulator with the station's master, web page, recorder and report",
+    "station": "the lab's ground station: the sim role plus Foxglove and the fits (scipy)",
+    "research": "the thesis studies: the station role plus Dask, SUMO and OpenCV",
+    "test": "make test: everything, plus pytest, ruff, mypy, Playwright, rosbags",
+}
+DEFAULT_ROLE = "test"
+"""A fresh clone's ``make setup`` gives the whole development workspace."""
 
 
-def ensure_venv(plan: Plan) -> bool:
-    """Create ``.venv`` if needed and install the pinned requirements. True when it changed."""
-    req_files = [REQUIREMENTS / "python.txt", REQUIREMENTS / "constraints.txt"]
-    if plan.mode == "wheels":
-        req_files.append(REQUIREMENTS / "ros-wheels.txt")
-    stamp = VENV / ".sats-deps"
-    want = fingerprint(req_files, extra=f"{plan.mode}|{_python_version(plan.python)}")
-    if venv_python().exists() and _stamp_matches(stamp, want):
+def role_parts(role: str) -> tuple[str, ...]:
+    """The roles whose requirement files ``role`` installs (itself and every smaller one)."""
+    return ROLES[: ROLES.index(role) + 1]
+
+
+def requirement_files(role: str, mode: str) -> list[Path]:
+    """The requirement files of a role in a set-up mode, in install order."""
+    files: list[Path] = []
+    for part in role_parts(role):
+        files.append(REQUIREMENTS / f"{part}.txt")
+        ros = REQUIREMENTS / f"{part}-ros.txt"
+        if mode == "wheels" and ros.is_file():
+            files.append(ros)
+    return files
+
+
+def venv_python(venv: Path = VENV) -> Path:
+    return venv / "bin" / "python"
+
+
+def file_fingerprint(req: Path, plan: Plan) -> str:
+    """What one requirement file installs: its text, the pins, the mode and the interpreter."""
+    return fingerprint(
+        [req, REQUIREMENTS / "constraints.txt"],
+        extra=f"{plan.mode}|{_python_version(plan.python)}",
+    )
+
+
+@dataclass
+class DepsStamp:
+    """``.venv/.sats-deps``: the largest role set up here and each installed file's fingerprint.
+
+    One fingerprint per requirement file, so a role is current when all of its files are, and a
+    bigger role installed earlier serves a smaller one (``make run`` after ``make test`` installs
+    nothing; ``make test`` after ``make run`` installs only what is missing).
+    """
+
+    role: str | None = None
+    files: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def read(cls, venv: Path = VENV) -> DepsStamp:
+        stamp = cls()
+        try:
+            lines = (venv / ".sats-deps").read_text().splitlines()
+        except OSError:
+            return stamp
+        for line in lines:
+            key, _, value = line.partition(" ")
+            if key == "role" and value in ROLES:
+                stamp.role = value
+            elif key.endswith(".txt") and value:
+                stamp.files[key] = value
+        return stamp
+
+    def write(self, venv: Path = VENV) -> None:
+        lines = [f"role {self.role}"] + [f"{k} {v}" for k, v in sorted(self.files.items())]
+        (venv / ".sats-deps").write_text("\n".join(lines) + "\n")
+
+
+def default_role(venv: Path = VENV) -> str:
+    """The role ``make setup`` means without ROLE: the one this venv was set up for, if any.
+
+    A car set up with ``ROLE=car`` stays a car when someone later runs a bare ``make setup``
+    there (after a ``git pull``, say): it must not start downloading SUMO.
+    """
+    return DepsStamp.read(venv).role or DEFAULT_ROLE
+
+
+def stale_files(role: str, plan: Plan, venv: Path = VENV) -> list[Path]:
+    """The role's requirement files not installed in ``venv`` as they are now."""
+    if not venv_python(venv).exists():
+        return requirement_files(role, plan.mode)
+    have = DepsStamp.read(venv).files
+    return [
+        f
+        for f in requirement_files(role, plan.mode)
+        if have.get(f.name) != file_fingerprint(f, plan)
+    ]
+
+
+def ensure_venv(plan: Plan, role: str, venv: Path = VENV) -> bool:
+    """Create ``venv`` if needed, install the role's pinned requirements; True when it changed."""
+    if not stale_files(role, plan, venv):
         return False
-    if not venv_python().exists():
+    if not venv_python(venv).exists():
         args = [plan.python, "-m", "venv"]
         if plan.mode == "native":
             # The native rclpy and message packages live in the system's site-packages.
             args.append("--system-site-packages")
-        run([*args, str(VENV)])
-    pip = [str(venv_python()), "-m", "pip", "install", "--disable-pip-version-check", "-q"]
-    reqs = ["-r", str(REQUIREMENTS / "python.txt")]
-    if plan.mode == "wheels":
-        reqs += ["-r", str(REQUIREMENTS / "ros-wheels.txt")]
-    run(pip + reqs + ["-c", str(constraints_for(plan))])
-    (VENV / ".sats-mode").write_text(plan.mode + "\n")
-    stamp.write_text(want + "\n")
+        run([*args, str(venv)])
+    files = requirement_files(role, plan.mode)
+    pip = [str(venv_python(venv)), "-m", "pip", "install", "--disable-pip-version-check", "-q"]
+    reqs = [arg for f in files for arg in ("-r", str(f))]
+    run(pip + reqs + ["-c", str(constraints_for(plan, venv))])
+    (venv / ".sats-mode").write_text(plan.mode + "\n")
+    stamp = DepsStamp.read(venv)
+    # Files installed under other pins are stale now: dropped, so a later role reinstalls them.
+    stamp.files = {
+        name: value
+        for name, value in stamp.files.items()
+        if (REQUIREMENTS / name).is_file() and value == file_fingerprint(REQUIREMENTS / name, plan)
+    }
+    stamp.files.update({f.name: file_fingerprint(f, plan) for f in files})
+    if stamp.role is None or ROLES.index(role) > ROLES.index(stamp.role):
+        stamp.role = role
+    stamp.write(venv)
     return True
 
 
-def constraints_for(plan: Plan) -> Path:
+def constraints_for(plan: Plan, venv: Path = VENV) -> Path:
     """The constraints file for this mode.
 
     A native ROS 2 builds its message extensions against the system's numpy, so in native mode
@@ -174,10 +273,22 @@ def constraints_for(plan: Plan) -> Path:
     pinned = REQUIREMENTS / "constraints.txt"
     if plan.mode == "wheels":
         return pinned
-    native = VENV / "constraints-native.txt"
+    native = venv / "constraints-native.txt"
     lines = [ln for ln in pinned.read_text().splitlines() if not ln.lower().startswith("numpy==")]
     native.write_text("\n".join(lines) + "\n")
     return native
+
+
+def build_inputs(plan: Plan) -> str:
+    """What the colcon build depends on besides the sources: the ROS it builds against.
+
+    The car's ROS wheels and the pins (numpy's headers go into the message extensions), not the
+    role: ``make test`` after ``make run`` adds Python libraries and rebuilds nothing.
+    """
+    return fingerprint(
+        [REQUIREMENTS / "car-ros.txt", REQUIREMENTS / "constraints.txt"],
+        extra=f"{plan.mode}|{_python_version(plan.python)}",
+    )
 
 
 def fix_wheels_cmake() -> None:
@@ -217,7 +328,7 @@ def build_env(plan: Plan) -> dict[str, str]:
 def colcon_build(plan: Plan, force: bool) -> bool:
     """Build the workspace unless nothing in any package changed. True when it built."""
     stamp = ROOT / "install" / ".sats-build"
-    want = fingerprint(source_files(), extra=plan.mode + (VENV / ".sats-deps").read_text())
+    want = fingerprint(source_files(), extra=build_inputs(plan))
     if not force and _stamp_matches(stamp, want):
         return False
     cmd = [
@@ -281,7 +392,16 @@ def ensure_test_system_packages() -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0] if __doc__ else None,
+        epilog="roles: " + "; ".join(f"{r}: {h}" for r, h in ROLE_HELP.items()),
+    )
+    parser.add_argument(
+        "--role",
+        choices=ROLES,
+        help="what to install (each role includes the smaller ones); default: the role this "
+        f".venv was set up for, or {DEFAULT_ROLE} on a fresh clone",
+    )
     parser.add_argument("--rebuild", action="store_true", help="run colcon build even if unchanged")
     parser.add_argument("--check", action="store_true", help="only print the plan and exit")
     parser.add_argument(
@@ -295,26 +415,33 @@ def main(argv: list[str] | None = None) -> int:
     fcntl.flock(lock, fcntl.LOCK_EX)
     try:
         plan = make_plan()
+        role = args.role or default_role()
         if args.check:
-            print(f"sats: set-up mode {plan.mode}, interpreter {plan.python}")
+            files = " ".join(f.name for f in requirement_files(role, plan.mode))
+            stale = " ".join(f.name for f in stale_files(role, plan)) or "none"
+            print(
+                f"sats: set-up mode {plan.mode}, interpreter {plan.python}, role {role} "
+                f"({files}; to install: {stale})"
+            )
             return 0
-        deps_changed = ensure_venv(plan)
+        fresh_venv = not venv_python().exists()
+        deps_changed = ensure_venv(plan, role)
         if plan.mode == "wheels":
             fix_wheels_cmake()
-        built = colcon_build(plan, force=args.rebuild or deps_changed)
+        built = colcon_build(plan, force=args.rebuild or fresh_venv)
         system = ensure_test_system_packages() if args.test_deps else False
     except SetupError as err:
         print(err, file=sys.stderr)
         return 2
     what = []
     if deps_changed:
-        what.append("installed dependencies")
+        what.append(f"installed the {role} role's dependencies")
     if built:
         what.append("built the workspace")
     if system:
         what.append("installed the tests' system packages")
     print(
-        f"sats: set-up ({plan.mode}) ready in {time.monotonic() - started:.1f} s"
+        f"sats: set-up ({plan.mode}, role {role}) ready in {time.monotonic() - started:.1f} s"
         + (f": {', '.join(what)}" if what else ", nothing to do")
     )
     return 0
