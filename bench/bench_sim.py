@@ -1,28 +1,77 @@
 """Simulator benchmark: fast-mode speed and the SIL's CPU. Prints figures, asserts nothing.
 
-    source env.sh && python bench/bench_sim.py [--seconds 60] [--sil-seconds 30]
+    source env.sh && python bench/bench_sim.py [--seconds 60] [--sil-seconds 30] [--no-sil]
+        [--baseline REV]
 
-Fast mode: simulated seconds per wall second for 2 and 10 cars (goal >= 200x real time for 2).
-SIL: total CPU time of the simulator and every node process for a 2-car run, as a share of
-one core over the run's wall time (`sats-sim run --no-web`).
+Fast mode: simulated seconds per wall second for 2 and 10 cars (goals: >= 200x real time for
+2, >= 50x for 10), the best of ``--rounds`` runs, each in its own process. ``--baseline REV``
+also times the fast mode of git revision REV (its Python packages, unpacked into a temporary
+folder and put first on the path), interleaved run by run with this tree's, so both see the
+same load. SIL: total CPU time of the simulator and every node process for a 2-car run, as a
+share of one core over the run's wall time (`sats-sim run --no-web`).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
+import sys
+import tarfile
 import tempfile
 import time
+from io import BytesIO
+from pathlib import Path
 
+import sats_pixy.virtual
+import sats_sim.fast
 from sats_sim.fast import Scenario, run_fast
+
+ROOT = Path(__file__).resolve().parent.parent
+# The repository folders of the Python packages fast mode imports.
+PACKAGES = ("sim", "sats_car_ros", "sats_pixy", "sats_sensor_hub")
+CARS = (2, 10)
 
 
 def fast_speed(cars: int, seconds: float) -> float:
+    """Simulated seconds per wall second of one fast-mode run (no ROS)."""
     started = time.perf_counter()
     run_fast(Scenario(cars=cars, duration_s=seconds))
     return seconds / (time.perf_counter() - started)
+
+
+def unpack(rev: str, into: Path) -> list[str]:
+    """REV's packages into ``into``; the folders to put first on PYTHONPATH."""
+    data = subprocess.run(
+        ["git", "archive", "--format=tar", rev, *PACKAGES],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+    ).stdout
+    with tarfile.open(fileobj=BytesIO(data)) as tar:
+        tar.extractall(into, filter="data")
+    return [str(into / p) for p in PACKAGES]
+
+
+def timed_run(cars: int, seconds: float, path: list[str] | None) -> float:
+    """One fast-mode run in a fresh interpreter: this tree's, or the one on ``path``."""
+    env = dict(os.environ)
+    if path:
+        env["PYTHONPATH"] = os.pathsep.join([*path, env.get("PYTHONPATH", "")])
+    out = subprocess.run(
+        [sys.executable, __file__, "--worker", str(cars), str(seconds)],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    result = json.loads(out.splitlines()[-1])
+    if path:
+        # The baseline must really be the other revision's code, not this tree's.
+        assert all(p.startswith(tuple(path)) for p in result["modules"]), result["modules"]
+    return float(result["speed"])
 
 
 def sil_cpu(seconds: float) -> tuple[float, float]:
@@ -42,23 +91,53 @@ def sil_cpu(seconds: float) -> tuple[float, float]:
     return cpu, wall
 
 
-def main() -> None:
+def worker(cars: int, seconds: float) -> None:
+    speed = fast_speed(cars, seconds)
+    modules = [sats_sim.fast.__file__, sats_pixy.virtual.__file__]
+    print(json.dumps({"speed": speed, "modules": modules}))
+
+
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="simulated fast-mode time")
+    parser.add_argument("--rounds", type=int, default=3, help="runs of each, the best counts")
+    parser.add_argument("--baseline", metavar="REV", help="also time git revision REV")
     parser.add_argument("--sil-seconds", type=float, default=30.0, help="SIL driving time")
     parser.add_argument("--no-sil", action="store_true")
+    parser.add_argument("--worker", nargs=2, metavar=("CARS", "SECONDS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
-    for cars in (2, 10):
-        best = max(fast_speed(cars, args.seconds) for _ in range(3))
-        print(f"fast mode, {cars:2d} cars: {best:6.0f}x real time (best of 3)")
+    if args.worker:
+        worker(int(args.worker[0]), float(args.worker[1]))
+        return 0
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
+    with tempfile.TemporaryDirectory() as tmp:
+        sides: dict[str, list[str] | None] = {"this tree": None}
+        if args.baseline:
+            sides[f"baseline {args.baseline}"] = unpack(args.baseline, Path(tmp))
+        best: dict[tuple[str, int], float] = {}
+        for _ in range(args.rounds):
+            for cars in CARS:
+                for name, path in sides.items():
+                    speed = timed_run(cars, args.seconds, path)
+                    best[name, cars] = max(best.get((name, cars), 0.0), speed)
+    for cars in CARS:
+        line = f"fast mode, {cars:2d} cars: " + ", ".join(
+            f"{name} {best[name, cars]:6.1f}x" for name in sides
+        )
+        if args.baseline:
+            line += (
+                f" ({best['this tree', cars] / best[f'baseline {args.baseline}', cars]:.1f} times)"
+            )
+        print(line + f" real time (best of {args.rounds}, {args.seconds:.0f} s simulated)")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end of fast mode")
     if not args.no_sil:
         cpu, wall = sil_cpu(args.sil_seconds)
         print(
             f"SIL, 2 cars, {args.sil_seconds:.0f} s driving: {cpu:.1f} CPU-s over {wall:.1f} s "
             f"wall = {100 * cpu / wall:.0f}% of one core (start-up and report included)"
         )
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

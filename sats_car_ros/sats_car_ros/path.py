@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -134,11 +135,23 @@ class GeoPath:
 
     def path_error_m(self, lat_deg: float, lon_deg: float) -> float:
         """Distance from the point to the nearest segment of the polyline, metres."""
+        return float(np.sqrt(np.min(self._segment_distances2(lat_deg, lon_deg))))
+
+    def path_errors_m(self, lat_deg: FloatArray, lon_deg: FloatArray) -> FloatArray:
+        """:meth:`path_error_m` of many points at once (fast mode records every car's)."""
+        lat = np.asarray(lat_deg, dtype=np.float64).reshape(-1, 1)
+        lon = np.asarray(lon_deg, dtype=np.float64).reshape(-1, 1)
+        out: FloatArray = np.sqrt(np.min(self._segment_distances2(lat, lon), axis=1))
+        return out
+
+    def _segment_distances2(self, lat_deg: Any, lon_deg: Any) -> FloatArray:
+        """Squared distances (m²) to every segment: of a point, or per row of a column."""
         n = (lat_deg - self._lat0) * self.m_lat
         e = (lon_deg - self._lon0) * self.m_lon
         n0, e0, dn, de = self._seg_n0, self._seg_e0, self._seg_dn, self._seg_de
         u = np.clip(((n - n0) * dn + (e - e0) * de) * self._seg_inv2, 0.0, 1.0)
-        return float(np.sqrt(np.min((n0 + u * dn - n) ** 2 + (e0 + u * de - e) ** 2)))
+        d2: FloatArray = (n0 + u * dn - n) ** 2 + (e0 + u * de - e) ** 2
+        return d2
 
     def goal(
         self, lat_deg: float, lon_deg: float, heading_deg: float, lookahead_m: float

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import math
 import os
 import threading
@@ -62,25 +63,42 @@ class Plate:
 THESIS_PLATE = Plate()
 
 
+Corners = list[tuple[float, float, float]]
+
+
+def _corners(view: PlateView, plate: Plate) -> Corners:
+    """:func:`plate_corners_camera` in plain floats: fast mode projects a plate per car and tick,
+    where numpy's per-call overhead on six points cost ten times the arithmetic. The operations
+    and their order are those of the vector form ``centre + du·u + dv·v``, so the results agree
+    to the last bit or so."""
+    theta = math.radians(view.bearing_deg)
+    psi = math.radians(view.relative_heading_deg)
+    roll = math.radians(view.roll_deg)
+    cx, cy, cz = (
+        view.range_m * math.sin(theta),
+        -view.height_offset_m,
+        view.range_m * math.cos(theta),
+    )
+    c_psi, s_psi = math.cos(psi), math.sin(psi)
+    c_roll, s_roll = math.cos(roll), math.sin(roll)
+    # across = the car ahead's right (cos ψ, 0, −sin ψ), down = (0, 1, 0), rotated by the roll:
+    # u = across·cos(roll) − down·sin(roll), v = down·cos(roll) + across·sin(roll).
+    ux, uy, uz = c_psi * c_roll, -s_roll, -s_psi * c_roll
+    vx, vy, vz = c_psi * s_roll, c_roll, -s_psi * s_roll
+    hw, hh = plate.width_m / 2.0, plate.height_m / 2.0
+    return [
+        (cx + du * ux + dv * vx, cy + du * uy + dv * vy, cz + du * uz + dv * vz)
+        for du, dv in ((-hw, -hh), (0.0, -hh), (hw, -hh), (hw, hh), (0.0, hh), (-hw, hh))
+    ]
+
+
 def plate_corners_camera(view: PlateView, plate: Plate = THESIS_PLATE) -> Array:
     """The plate's corners in the camera frame, shape (6, 3).
 
     Rows: top-left, top-middle, top-right, bottom-right, bottom-middle, bottom-left, left and
     right as seen from behind the car ahead (from the camera).
     """
-    theta = math.radians(view.bearing_deg)
-    psi = math.radians(view.relative_heading_deg)
-    roll = math.radians(view.roll_deg)
-    centre = np.array(
-        [view.range_m * math.sin(theta), -view.height_offset_m, view.range_m * math.cos(theta)]
-    )
-    across = np.array([math.cos(psi), 0.0, -math.sin(psi)])  # the car ahead's right
-    down = np.array([0.0, 1.0, 0.0])
-    u = across * math.cos(roll) - down * math.sin(roll)
-    v = down * math.cos(roll) + across * math.sin(roll)
-    hw, hh = plate.width_m / 2.0, plate.height_m / 2.0
-    offsets = [(-hw, -hh), (0.0, -hh), (hw, -hh), (hw, hh), (0.0, hh), (-hw, hh)]
-    return np.array([centre + du * u + dv * v for du, dv in offsets])
+    return np.array(_corners(view, plate))
 
 
 def plate_visible(view: PlateView) -> bool:
@@ -89,10 +107,28 @@ def plate_visible(view: PlateView) -> bool:
         return False
     theta = math.radians(view.bearing_deg)
     psi = math.radians(view.relative_heading_deg)
-    # The plate's face points along −(the car ahead's forward); the camera must lie on that side.
-    to_camera = -np.array([math.sin(theta), math.cos(theta)])
-    face = -np.array([math.sin(psi), math.cos(psi)])
-    return float(np.dot(to_camera, face)) > 0.0
+    # The plate's face points along −(the car ahead's forward); the camera must lie on that
+    # side: (−sin θ, −cos θ)·(−sin ψ, −cos ψ) > 0.
+    return (-math.sin(theta)) * (-math.sin(psi)) + (-math.cos(theta)) * (-math.cos(psi)) > 0.0
+
+
+@functools.lru_cache(maxsize=16)
+def _intrinsics(camera: PinholeCamera) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy): properties that take a tangent each time, computed once per camera."""
+    return camera.fx, camera.fy, camera.cx, camera.cy
+
+
+def _image_points(
+    view: PlateView, camera: PinholeCamera, plate: Plate
+) -> tuple[list[float], list[float]] | None:
+    """The u and v of :func:`project_plate`'s corners, or ``None`` as it says."""
+    if not plate_visible(view):
+        return None
+    pts = _corners(view, plate)
+    if any(z < 0.01 for _, _, z in pts):
+        return None
+    fx, fy, cx, cy = _intrinsics(camera)
+    return [cx + fx * x / z for x, _, z in pts], [cy + fy * y / z for _, y, z in pts]
 
 
 def project_plate(
@@ -103,14 +139,8 @@ def project_plate(
     ``None`` when the plate faces away or any corner is behind (or within 1 cm of) the lens.
     Coordinates are pixel-index based: (0, 0) is the centre of the top-left pixel.
     """
-    if not plate_visible(view):
-        return None
-    pts = plate_corners_camera(view, plate)
-    if np.any(pts[:, 2] < 0.01):
-        return None
-    u = camera.cx + camera.fx * pts[:, 0] / pts[:, 2]
-    v = camera.cy + camera.fy * pts[:, 1] / pts[:, 2]
-    return np.column_stack((u, v))
+    uv = _image_points(view, camera, plate)
+    return None if uv is None else np.column_stack(uv)
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,15 +188,16 @@ class PlateProjector:
 
     def plate_block(self, view: PlateView) -> Block | None:
         """The colour-code block of one plate, or ``None`` when out of view or too small."""
-        uv = project_plate(view, self.camera, self.plate)
+        uv = _image_points(view, self.camera, self.plate)
         if uv is None:
             return None
+        us, vs = uv
         w, h = self.camera.width, self.camera.height
-        left, right = float(uv[:, 0].min()), float(uv[:, 0].max())
-        top, bottom = float(uv[:, 1].min()), float(uv[:, 1].max())
+        left, right = min(us), max(us)
+        top, bottom = min(vs), max(vs)
         sigma = self.noise.edge_sigma_px
         if sigma > 0.0:
-            jitter = self.rng.normal(0.0, sigma, 4)
+            jitter = self.rng.normal(0.0, sigma, 4).tolist()
             left, right, top, bottom = (
                 left + jitter[0],
                 right + jitter[1],
@@ -182,8 +213,8 @@ class PlateProjector:
         return Block(
             TYPE_COLOR_CODE,
             self.plate.signature,
-            int(np.clip(round((left + right) / 2.0), 0, w - 1)),
-            int(np.clip(round((top + bottom) / 2.0), 0, h - 1)),
+            min(max(round((left + right) / 2.0), 0), w - 1),
+            min(max(round((top + bottom) / 2.0), 0), h - 1),
             round(width),
             round(height),
             round(view.roll_deg),

@@ -10,8 +10,10 @@ Per car the state is ``(lat_deg, lon_deg, heading_rad, v_left_mps, v_right_mps)`
 
 Integration is fixed-step RK4 as the thesis' ``ode4``, with the PWM held over the step (the
 ESC sees a constant pulse between controller ticks). The thesis' Matlab model had one bug,
-``dvR`` using ``vL``; this one does not. Plain floats, not numpy: for a handful of cars the
-interpreter overhead of small arrays costs more than the arithmetic.
+``dvR`` using ``vL``; this one does not. Plain floats, not numpy, one car at a time: measured
+here, one RK4 step of numpy arrays costs about 100 µs whatever the number of cars (a hundred
+small-array operations at about 1 µs each), against about 4 µs per car in floats, so numpy
+across the cars pays only beyond some 25 cars.
 """
 
 from __future__ import annotations
@@ -79,29 +81,42 @@ class Dynamics:
         al, ar = ml.a, mr.a
         inv_l = 1.0 / params.effective_track_m
         inv_mlat, inv_mlon = 1.0 / self.m_lat, 1.0 / self.m_lon
-
-        def f(psi: float, vl: float, vr: float) -> tuple[float, float, float, float, float]:
-            v = 0.5 * (vl + vr)
-            return (
-                v * math.cos(psi) * inv_mlat,
-                v * math.sin(psi) * inv_mlon,
-                (vl - vr) * inv_l,
-                al * vl + fl,
-                ar * vr + fr,
-            )
-
+        cos, sin = math.cos, math.sin
+        # The four stages of f(ψ, vL, vR) = (v·cos ψ/m_lat, v·sin ψ/m_lon, (vL − vR)/L, aL·vL + fL,
+        # aR·vR + fR), v = (vL + vR)/2, written out: fast mode steps every car at every tick
+        # and the function calls and tuples were half the cost.
         psi, vl, vr = state.heading_rad, state.v_left_mps, state.v_right_mps
         h = dt_s
-        k1 = f(psi, vl, vr)
-        k2 = f(psi + 0.5 * h * k1[2], vl + 0.5 * h * k1[3], vr + 0.5 * h * k1[4])
-        k3 = f(psi + 0.5 * h * k2[2], vl + 0.5 * h * k2[3], vr + 0.5 * h * k2[4])
-        k4 = f(psi + h * k3[2], vl + h * k3[3], vr + h * k3[4])
+        hh = 0.5 * h
+        v = 0.5 * (vl + vr)
+        n1, e1, p1, l1, r1 = (
+            v * cos(psi) * inv_mlat, v * sin(psi) * inv_mlon, (vl - vr) * inv_l,
+            al * vl + fl, ar * vr + fr,
+        )  # fmt: skip
+        psi2, vl2, vr2 = psi + hh * p1, vl + hh * l1, vr + hh * r1
+        v = 0.5 * (vl2 + vr2)
+        n2, e2, p2, l2, r2 = (
+            v * cos(psi2) * inv_mlat, v * sin(psi2) * inv_mlon, (vl2 - vr2) * inv_l,
+            al * vl2 + fl, ar * vr2 + fr,
+        )  # fmt: skip
+        psi3, vl3, vr3 = psi + hh * p2, vl + hh * l2, vr + hh * r2
+        v = 0.5 * (vl3 + vr3)
+        n3, e3, p3, l3, r3 = (
+            v * cos(psi3) * inv_mlat, v * sin(psi3) * inv_mlon, (vl3 - vr3) * inv_l,
+            al * vl3 + fl, ar * vr3 + fr,
+        )  # fmt: skip
+        psi4, vl4, vr4 = psi + h * p3, vl + h * l3, vr + h * r3
+        v = 0.5 * (vl4 + vr4)
+        n4, e4, p4, l4, r4 = (
+            v * cos(psi4) * inv_mlat, v * sin(psi4) * inv_mlon, (vl4 - vr4) * inv_l,
+            al * vl4 + fl, ar * vr4 + fr,
+        )  # fmt: skip
         w = h / 6.0
-        state.lat_deg += w * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        state.lon_deg += w * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        state.heading_rad = (psi + w * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])) % (2.0 * math.pi)
-        state.v_left_mps = vl + w * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-        state.v_right_mps = vr + w * (k1[4] + 2 * k2[4] + 2 * k3[4] + k4[4])
+        state.lat_deg += w * (n1 + 2 * n2 + 2 * n3 + n4)
+        state.lon_deg += w * (e1 + 2 * e2 + 2 * e3 + e4)
+        state.heading_rad = (psi + w * (p1 + 2 * p2 + 2 * p3 + p4)) % (2.0 * math.pi)
+        state.v_left_mps = vl + w * (l1 + 2 * l2 + 2 * l3 + l4)
+        state.v_right_mps = vr + w * (r1 + 2 * r2 + 2 * r3 + r4)
 
     def relative(self, me: CarState, other: CarState) -> tuple[float, float]:
         """``other``'s position in ``me``'s frame: (ahead m, right m)."""

@@ -29,7 +29,7 @@ from sats_pixy.estimators import EstimatorSettings, FrameEstimate, FrameEstimato
 from sats_pixy.virtual import PixyNoise, PlateProjector, PlateView
 from sats_sim.attacks import Attack, AttackScenario, SensorFrame, Tamper, View
 from sats_sim.dynamics import CarParams, CarState, Dynamics
-from sats_sim.sensors import CAR_WIDTH_M, NoiseParams, SensorModel
+from sats_sim.sensors import CAR_WIDTH_M, NoiseParams, SensorModel, Values
 from sats_sim.track import load_track
 
 FloatArray = npt.NDArray[np.float64]
@@ -142,10 +142,13 @@ class CameraRanging:
 
     def frame(self, views: tuple[View, ...]) -> FrameEstimate:
         """The camera node's whole estimate of one frame (every block, the chosen one)."""
-        blocks = self.projector.project_frame(
+        return self.plates_frame(
             [PlateView(v.range_m, v.bearing_deg, v.relative_heading_deg) for v in views]
         )
-        return self.estimator.estimate(blocks)
+
+    def plates_frame(self, plates: list[PlateView]) -> FrameEstimate:
+        """:meth:`frame` of plates already in the projector's terms."""
+        return self.estimator.estimate(self.projector.project_frame(plates))
 
     def block_distances(self, e: FrameEstimate) -> list[float]:
         """Every block's distance from its height, as the controller node derives them."""
@@ -198,6 +201,8 @@ class FastSim:
         self.ticks = 0
         self._touching = [False] * scenario.cars
         self.before_tick: list[Any] = []  # callables(sim) run at the start of every tick
+        # The last tick's sensor values of every car (SensorModel.values, Reading's order).
+        self.readings: list[Values] = []
         # The station's string-stability monitor, fed the 10 Hz status as the master node is.
         self.monitor: StringMonitor | None = None
         self.monitor_log: list[MonitorVerdict] = []
@@ -217,90 +222,104 @@ class FastSim:
         """One controller tick for every car, then the dynamics over the tick."""
         gps_due = self.ticks % self.cores[0].config.high_level_every == 0
         record = self.ticks % RECORD_EVERY_TICKS == 0
-        readings = []
         for hook in self.before_tick:
             hook(self)
-        for k, (core, state) in enumerate(zip(self.cores, self.states, strict=True)):
-            ahead = self.states[k - 1] if k else None
-            r = self.sensors.read(state, self.params, ahead)
+        t, params, states = self.t, self.params, self.states
+        length = params.length_m
+        attacked = bool(self.tamper.attacks)
+        readings: list[Values] = []
+        # One pass per car in plain floats: numpy across the cars was measured slower for up to
+        # ten cars (sats_sim.dynamics), so the savings are in what each car does not build.
+        for k, core in enumerate(self.cores):
+            state = states[k]
+            ahead = states[k - 1] if k else None
+            r = self.sensors.values(state, params, ahead)
             readings.append(r)
-            views: tuple[View, ...] = ()
-            gap = r.target_ahead_m - self.params.length_m
+            left, right, front, lat, lon, yaw, bearings, fwd, side = r
+            gap = fwd - length
+            plate: PlateView | None = None
             if ahead is not None and gap > 0.05:
                 rel = math.degrees(ahead.heading_rad - state.heading_rad)
-                views = (
-                    View(
-                        gap,
-                        math.degrees(math.atan2(r.target_right_m, gap)),
-                        (rel + 180.0) % 360.0 - 180.0,
-                    ),
+                plate = PlateView(
+                    gap, math.degrees(math.atan2(side, gap)), (rel + 180.0) % 360.0 - 180.0
                 )
-            frame = SensorFrame(r.front_range_m, r.lat_deg, r.lon_deg, views)
-            tampered = self.tamper.apply(k, self.t, frame) if self.tamper.attacks else frame
-            core.on_sensor(r.left_speed_mps, r.right_speed_mps, tampered.front_range_m)
+            views: tuple[View, ...] = ()
+            tampered_views: tuple[View, ...] = ()
+            if attacked:
+                if plate is not None:
+                    views = (View(plate.range_m, plate.bearing_deg, plate.relative_heading_deg),)
+                tampered = self.tamper.apply(k, t, SensorFrame(front, lat, lon, views))
+                front, lat, lon = tampered.front_range_m, tampered.lat_deg, tampered.lon_deg
+                tampered_views = tampered.views
+            core.on_sensor(left, right, front)
             if k == 0:
                 if gps_due:
-                    self._gps_queue.append((self.t, tampered.lat_deg, tampered.lon_deg, r.yaw_deg))
-                while self._gps_queue and self._gps_queue[0][0] <= self.t - self.sc.gps_latency_s:
-                    _, lat, lon, yaw = self._gps_queue.popleft()
-                    core.on_gps(lat, lon, yaw, self.t)
-            if k:
-                bearings = r.bearings_deg
-                if tampered.views != views:  # the camera was attacked: it sees other plates
-                    noise = self.sc.noise.camera_deg
-                    bearings = tuple(
-                        v.bearing_deg + noise * float(self.sensors.rng.standard_normal())
-                        for v in tampered.views
-                    )
-                    # Every block's distance from its height (as the controller node derives
-                    # them from BlockInfo), and the camera node's choice among them.
-                    blocks = self.block_cameras[k]
-                    distances = [blocks.measure((v,))[0] for v in tampered.views]
-                    distance, confidence, theta = self.cameras[k].measure(tampered.views)
-                    core.on_camera(bearings, self.t, distance, confidence, theta, distances)
-                elif bearings or tampered.views:
-                    distance, confidence, theta = self.cameras[k].measure(tampered.views)
-                    core.on_camera(bearings, self.t, distance, confidence, theta)
+                    self._gps_queue.append((t, lat, lon, yaw))
+                while self._gps_queue and self._gps_queue[0][0] <= t - self.sc.gps_latency_s:
+                    _, g_lat, g_lon, g_yaw = self._gps_queue.popleft()
+                    core.on_gps(g_lat, g_lon, g_yaw, t)
+                continue
+            if attacked and tampered_views != views:  # the camera was attacked: other plates
+                noise = self.sc.noise.camera_deg
+                bearings = tuple(
+                    v.bearing_deg + noise * float(self.sensors.rng.standard_normal())
+                    for v in tampered_views
+                )
+                # Every block's distance from its height (as the controller node derives them
+                # from BlockInfo), and the camera node's choice among them.
+                blocks = self.block_cameras[k]
+                distances = [blocks.measure((v,))[0] for v in tampered_views]
+                distance, confidence, theta = self.cameras[k].measure(tampered_views)
+                core.on_camera(bearings, t, distance, confidence, theta, distances)
+            elif bearings or plate is not None:
+                e = self.cameras[k].plates_frame([plate] if plate is not None else [])
+                core.on_camera(bearings, t, e.distance, e.confidence, e.theta)
+        self.readings = readings
         if self.master is not None:
             self.master.step(self)
-        for k, (core, state) in enumerate(zip(self.cores, self.states, strict=True)):
-            allowed = self.master.allowed(k, self.t) if self.master is not None else True
-            out = core.tick(self.t, allowed)
-            self.dyn.step(state, self.params, out.pwm_out_l, out.pwm_out_r, self.dt)
+        for k, (core, state) in enumerate(zip(self.cores, states, strict=True)):
+            allowed = self.master.allowed(k, t) if self.master is not None else True
+            out = core.tick(t, allowed)
+            self.dyn.step(state, params, out.pwm_out_l, out.pwm_out_r, self.dt)
         if record:
-            for k, (state, trace) in enumerate(zip(self.states, self.traces, strict=True)):
-                trace.t.append(self.t)
-                trace.lat.append(state.lat_deg)
-                trace.lon.append(state.lon_deg)
-                trace.speed.append(state.speed_mps)
-                trace.path_error.append(self.path.path_error_m(state.lat_deg, state.lon_deg))
-                gap = math.nan
-                if k:
-                    gap = readings[k].target_ahead_m - self.params.length_m
-                    # Contact: the bodies overlap (a car that left the track beside the one
-                    # ahead is no collision); counted once per contact.
-                    touching = (
-                        -2 * self.params.length_m < gap <= 0.0
-                        and abs(readings[k].target_right_m) < CAR_WIDTH_M
-                    )
-                    if touching and not self._touching[k]:
-                        self.collisions += 1
-                    self._touching[k] = touching
-                trace.gap.append(gap)
-                trace.alarms.append(float(self.cores[k].alarms(self.t)))
-                trace.distance.append(self.cores[k].high_level.distance_m)
-                trace.blind.append(float(self.cores[k].blind.engaged))
-                armed = self.master.allowed(k, self.t) if self.master is not None else True
-                trace.armed.append(float(armed))
-                if self.monitor is not None:
-                    core = self.cores[k]
-                    self.monitor.add(
-                        self.names[k], self.t, core.speed_mps, core.high_level.distance_m
-                    )
-            if self.monitor is not None and self.ticks % MONITOR_EVERY_TICKS == 0:
-                self.monitor_log.append(self.monitor.evaluate(self.t, self.names))
+            self._record(readings)
         self.t += self.dt
         self.ticks += 1
+
+    def _record(self, readings: list[Values]) -> None:
+        """The 10 Hz trace of every car (and the station monitor's input)."""
+        t, states, length = self.t, self.states, self.params.length_m
+        # Every car's path error in one query: it scans the whole track polyline.
+        errors = self.path.path_errors_m(
+            np.array([s.lat_deg for s in states]), np.array([s.lon_deg for s in states])
+        ).tolist()
+        for k, (state, trace) in enumerate(zip(states, self.traces, strict=True)):
+            trace.t.append(t)
+            trace.lat.append(state.lat_deg)
+            trace.lon.append(state.lon_deg)
+            trace.speed.append(state.speed_mps)
+            trace.path_error.append(errors[k])
+            gap = math.nan
+            if k:
+                _, _, _, _, _, _, _, fwd, side = readings[k]
+                gap = fwd - length
+                # Contact: the bodies overlap (a car that left the track beside the one ahead
+                # is no collision); counted once per contact.
+                touching = -2 * length < gap <= 0.0 and abs(side) < CAR_WIDTH_M
+                if touching and not self._touching[k]:
+                    self.collisions += 1
+                self._touching[k] = touching
+            trace.gap.append(gap)
+            core = self.cores[k]
+            trace.alarms.append(float(core.alarms(t)))
+            trace.distance.append(core.high_level.distance_m)
+            trace.blind.append(float(core.blind.engaged))
+            armed = self.master.allowed(k, t) if self.master is not None else True
+            trace.armed.append(float(armed))
+            if self.monitor is not None:
+                self.monitor.add(self.names[k], t, core.speed_mps, core.high_level.distance_m)
+        if self.monitor is not None and self.ticks % MONITOR_EVERY_TICKS == 0:
+            self.monitor_log.append(self.monitor.evaluate(t, self.names))
 
     def run(self) -> Result:
         steps = round(self.sc.duration_s / self.dt)

@@ -44,6 +44,11 @@ class Reading:
     target_right_m: float
 
 
+Values = tuple[float, float, float, float, float, float, tuple[float, ...], float, float]
+"""A :class:`Reading`'s fields in order (left, right, front, lat, lon, yaw, bearings, target
+ahead, target right)."""
+
+
 class SensorModel:
     """Noisy readings of every car, from the true states. One generator: seeded, repeatable."""
 
@@ -53,8 +58,16 @@ class SensorModel:
         self.rng = np.random.default_rng(seed)
 
     def read(self, me: CarState, params: CarParams, ahead: CarState | None) -> Reading:
-        n, rng = self.noise, self.rng
-        g = rng.standard_normal(7)
+        return Reading(*self.values(me, params, ahead))
+
+    def values(self, me: CarState, params: CarParams, ahead: CarState | None) -> Values:
+        """:meth:`read`'s fields as a plain tuple, in :class:`Reading`'s order, drawing the same
+        noise: fast mode reads every car at every tick, where building a frozen dataclass each
+        time cost a fifth of the reading."""
+        n = self.noise
+        # Python floats, not numpy scalars: they flow on into the controller core, whose
+        # arithmetic on numpy scalars costs several times as much (the values are the same).
+        g = self.rng.standard_normal(7).tolist()
         front = 0.0
         bearings: tuple[float, ...] = ()
         fwd = right = math.nan
@@ -70,14 +83,14 @@ class SensorModel:
                 bearing = math.degrees(math.atan2(right, gap))
                 if abs(bearing) < PIXY_HFOV_DEG / 2:
                     bearings = (bearing + n.camera_deg * g[1],)
-        return Reading(
-            left_speed_mps=me.v_left_mps + n.encoder_mps * g[2],
-            right_speed_mps=me.v_right_mps + n.encoder_mps * g[3],
-            front_range_m=front,
-            lat_deg=me.lat_deg + n.gps_m * g[4] / self.dyn.m_lat,
-            lon_deg=me.lon_deg + n.gps_m * g[5] / self.dyn.m_lon,
-            yaw_deg=(math.degrees(me.heading_rad) + n.yaw_deg * g[6]) % 360.0,
-            bearings_deg=bearings,
-            target_ahead_m=fwd,
-            target_right_m=right,
+        return (
+            me.v_left_mps + n.encoder_mps * g[2],
+            me.v_right_mps + n.encoder_mps * g[3],
+            front,
+            me.lat_deg + n.gps_m * g[4] / self.dyn.m_lat,
+            me.lon_deg + n.gps_m * g[5] / self.dyn.m_lon,
+            (math.degrees(me.heading_rad) + n.yaw_deg * g[6]) % 360.0,
+            bearings,
+            fwd,
+            right,
         )
