@@ -113,6 +113,7 @@ def main() -> int:
     from sats_car_ros.master_node import AUDIT_QOS
     from sats_car_ros.pwm import VirtualPwm
     from sats_sim.fast import FastSim, Scenario
+    from sats_sim.sensors import Reading
     from sats_sim.track import default_track_file
 
     track = str(default_track_file())
@@ -171,15 +172,6 @@ def main() -> int:
     for core in sim.cores:
         tick = core.tick
         core.tick = lambda t, ok, _tick=tick: _tick(t, ok and allowed["on"])  # type: ignore[method-assign]
-    readings: list[Any] = []
-    read = sim.sensors.read
-
-    def capture(*a: Any) -> Any:
-        r = read(*a)
-        readings.append(r)
-        return r
-
-    sim.sensors.read = capture  # type: ignore[method-assign]
 
     try:
         for name in recorders:
@@ -228,8 +220,8 @@ def main() -> int:
                 killed = True
             allowed["on"] = phase_drive
             states = [(s.lat_deg, s.lon_deg, s.heading_rad) for s in sim.states]
-            readings.clear()
             sim.step()
+            readings = [Reading(*v) for v in sim.readings]  # what each car's sensors gave
             for k, (car, r) in enumerate(zip(CARS, readings, strict=True)):
                 m = SensorData()
                 stamp(m, car)
