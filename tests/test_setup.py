@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
+import json
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -93,6 +97,14 @@ def test_the_installed_venv_has_no_container_paths_left() -> None:
     assert leftovers == []
 
 
+def requirement_names(path: Path) -> list[str]:
+    names = []
+    for line in path.read_text().splitlines():
+        if line and not line.startswith("#"):
+            names.append(line.split("[")[0].strip().lower().replace("_", "-"))
+    return names
+
+
 def test_constraints_pin_every_requirement_exactly() -> None:
     pins = {}
     for line in (ROOT / "requirements" / "constraints.txt").read_text().splitlines():
@@ -100,11 +112,124 @@ def test_constraints_pin_every_requirement_exactly() -> None:
             name, _, version = line.partition("==")
             assert version, f"not an exact pin: {line}"
             pins[name.lower().replace("_", "-")] = version
-    for req in ("python.txt", "ros-wheels.txt"):
-        for line in (ROOT / "requirements" / req).read_text().splitlines():
-            if line and not line.startswith("#"):
-                name = line.split("[")[0].strip().lower().replace("_", "-")
-                assert name in pins, f"{req}: {name} has no pin in constraints.txt"
+    files = bootstrap.requirement_files("test", "wheels")
+    assert files
+    for req in files:
+        for name in requirement_names(req):
+            assert name in pins, f"{req.name}: {name} has no pin in constraints.txt"
+
+
+# Roles ----------------------------------------------------------------------------------------
+
+# What the car must not download (issue #16): SUMO, Playwright, matplotlib, scipy; nor OpenCV,
+# Dask, the station's libraries or the test tools.
+NOT_ON_A_CAR = {
+    "eclipse-sumo", "playwright", "matplotlib", "scipy", "opencv-python-headless", "dask",
+    "distributed", "aiohttp", "mcap", "foxglove-sdk", "pytest", "hypothesis", "ruff", "mypy",
+    "rosbags", "ros-jazzy-common-interfaces",
+}  # fmt: skip
+RESEARCH_AND_TESTS = {
+    "eclipse-sumo", "scipy", "opencv-python-headless", "dask", "distributed", "pytest",
+    "hypothesis", "ruff", "mypy", "playwright", "rosbags",
+}  # fmt: skip
+
+
+def role_packages(role: str, mode: str = "wheels") -> set[str]:
+    return {n for f in bootstrap.requirement_files(role, mode) for n in requirement_names(f)}
+
+
+def test_each_role_installs_its_files_and_the_smaller_roles() -> None:
+    names = [[f.name for f in bootstrap.requirement_files(r, "wheels")] for r in bootstrap.ROLES]
+    assert names[0] == ["car.txt", "car-ros.txt"]
+    assert names[1] == ["car.txt", "car-ros.txt", "sim.txt", "sim-ros.txt"]
+    for smaller, bigger in itertools.pairwise(names):
+        assert bigger[: len(smaller)] == smaller and len(bigger) > len(smaller)
+    # Native ROS 2: the system's ROS, no wheels.
+    assert [f.name for f in bootstrap.requirement_files("car", "native")] == ["car.txt"]
+    # Every requirement file belongs to a role: the test role installs them all.
+    every = {p.name for p in (ROOT / "requirements").glob("*.txt")} - {"constraints.txt"}
+    assert set(names[-1]) == every
+
+
+def test_the_car_role_is_rclpy_numpy_pyserial_pyyaml_and_the_build_tools() -> None:
+    car = role_packages("car")
+    assert {"numpy", "pyserial", "pyyaml", "ros-jazzy-rclpy"} <= car
+    assert car & NOT_ON_A_CAR == set()
+    assert role_packages("car", "native") == {"numpy", "pyserial", "pyyaml"}
+
+
+def test_make_run_installs_no_research_or_test_package() -> None:
+    makefile = (ROOT / "Makefile").read_text()
+    recipe = makefile.split("\nrun:", 1)[1].splitlines()[1]
+    assert "--role sim" in recipe
+    assert role_packages("sim") & RESEARCH_AND_TESTS == set()
+    assert role_packages("test") >= RESEARCH_AND_TESTS
+
+
+@pytest.fixture
+def fake_tree(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A copy of requirements/ as the set-up's, and an empty venv folder beside it."""
+    shutil.copytree(ROOT / "requirements", tmp_path / "requirements")
+    monkeypatch.setattr(bootstrap, "ROOT", tmp_path)
+    monkeypatch.setattr(bootstrap, "REQUIREMENTS", tmp_path / "requirements")
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    (venv / "bin" / "python").write_text("")
+    return venv
+
+
+WHEELS = bootstrap.Plan(mode="wheels", python=sys.executable)
+
+
+def stale(role: str, venv: Path) -> list[str]:
+    return [f.name for f in bootstrap.stale_files(role, WHEELS, venv)]
+
+
+def test_fingerprints_per_role_install_only_what_is_missing(fake_tree: Path) -> None:
+    venv = fake_tree
+    assert stale("car", venv) == ["car.txt", "car-ros.txt"]
+    assert bootstrap.default_role(venv) == "test"  # a fresh clone: the whole workspace
+    bootstrap.record_installed("car", WHEELS, venv)
+    assert stale("car", venv) == []
+    assert stale("sim", venv) == ["sim.txt", "sim-ros.txt"]  # make run on a car's venv
+    assert bootstrap.default_role(venv) == "car"  # a bare make setup keeps a car a car
+    bootstrap.record_installed("test", WHEELS, venv)
+    assert all(stale(role, venv) == [] for role in bootstrap.ROLES)  # make run after make test
+    bootstrap.record_installed("sim", WHEELS, venv)
+    assert bootstrap.default_role(venv) == "test"  # a smaller role does not shrink it
+
+    research = bootstrap.REQUIREMENTS / "research.txt"
+    research.write_text(research.read_text() + "# a comment is a change\n")
+    assert stale("test", venv) == ["research.txt"]
+    assert stale("sim", venv) == []  # make run does not install the research role's change
+
+    constraints = bootstrap.REQUIREMENTS / "constraints.txt"
+    constraints.write_text(constraints.read_text() + "# re-pinned\n")
+    assert stale("car", venv) == ["car.txt", "car-ros.txt"]  # new pins: everything again
+    bootstrap.record_installed("car", WHEELS, venv)
+    assert stale("car", venv) == []
+    assert stale("test", venv) == [
+        "sim.txt", "sim-ros.txt", "station.txt", "research.txt", "test.txt"
+    ]  # fmt: skip
+
+
+def test_a_current_role_runs_no_pip(fake_tree: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    bootstrap.record_installed("sim", WHEELS, fake_tree)
+
+    def no_commands(cmd: list[str], **_: object) -> None:
+        raise AssertionError(f"ran {cmd}")
+
+    monkeypatch.setattr(bootstrap, "run", no_commands)
+    assert bootstrap.ensure_venv(WHEELS, "car", fake_tree) is False
+    assert bootstrap.ensure_venv(WHEELS, "sim", fake_tree) is False
+    with pytest.raises(AssertionError, match="pip"):
+        bootstrap.ensure_venv(WHEELS, "station", fake_tree)
+
+
+def test_the_stamp_survives_garbage(fake_tree: Path) -> None:
+    (fake_tree / ".sats-deps").write_text("5f2d5ea\nrole nonsense\n\x00\n")
+    assert bootstrap.default_role(fake_tree) == "test"
+    assert stale("car", fake_tree) == ["car.txt", "car-ros.txt"]
 
 
 def test_second_setup_run_does_nothing() -> None:
@@ -167,3 +292,99 @@ def test_readme_test_command_is_what_ci_runs() -> None:
     readme = (ROOT / "README.md").read_text()
     assert "make test" in readme
     assert "make test" in (ROOT / ".ci" / "run").read_text()
+
+
+# A real car-role install ----------------------------------------------------------------------
+
+CAR_ONLY_SCRIPT = """
+set -eu
+venv=$1 mode=$2
+shift 3  # the venv, the mode, --
+if [ "$mode" = native ]; then source "${SATS_NATIVE_ROS:-/opt/ros/jazzy}/setup.bash"; fi
+source "$venv/bin/activate"
+export AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+set +u; source install/setup.bash; set -u
+export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
+exec python -c 'import sys; from sats_launch.cli import main; sys.exit(main(sys.argv[1:]))' "$@"
+"""
+
+
+def installed_distributions(venv: Path) -> set[str]:
+    out = subprocess.run(
+        [str(venv / "bin" / "python"), "-m", "pip", "list", "--format=json"],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**clean_env(), "PIP_DISABLE_PIP_VERSION_CHECK": "1"},
+    ).stdout
+    return {d["name"].lower().replace("_", "-") for d in json.loads(out)}
+
+
+@pytest.mark.dds
+def test_a_car_role_venv_has_the_car_only_and_runs_the_cars_nodes(
+    tmp_path: Path, ros_context: Any
+) -> None:
+    """``ensure_venv`` for the car role into a new venv (pip, from its cache as on CI after the
+    full set-up), then the car's three nodes from that venv on virtual hardware, with the
+    workspace's build (the same pinned ROS), publishing every topic of the car."""
+    from rclpy.qos import qos_profile_sensor_data
+
+    from helpers.ros import SpinningNode, stop_process, wait_for
+    from sats_car_msgs.msg import BlockInfo, CarStatus, ControllerCommand, SensorData
+    from sats_car_ros.controller_node import OUTPUT_QOS, STATUS_QOS
+
+    plan = bootstrap.make_plan()
+    venv = tmp_path / "car-venv"
+    assert bootstrap.ensure_venv(plan, "car", venv) is True
+    assert bootstrap.stale_files("car", plan, venv) == []
+    have = installed_distributions(venv)
+    assert {"numpy", "pyserial", "pyyaml"} <= have
+    # colcon-core, which builds the messages on the car too, depends on pytest.
+    assert have & NOT_ON_A_CAR == ({"pytest"} if plan.mode == "wheels" else set())
+    if plan.mode == "wheels":
+        assert {"ros-rclpy", "ros-std-msgs", "ros-geometry-msgs", "ros-diagnostic-msgs"} <= have
+        assert {"ros-sensor-msgs", "ros-nav-msgs", "ros-std-srvs"} & have == set()
+    for module in ("scipy", "matplotlib", "cv2", "aiohttp", "mcap"):
+        missing = subprocess.run(
+            [str(venv / "bin" / "python"), "-c", f"import {module}"],
+            capture_output=True,
+            env=clean_env(),
+        )
+        assert missing.returncode != 0, f"{module} imports in the car's venv"
+
+    env = {**clean_env(), "ROS_DOMAIN_ID": os.environ["ROS_DOMAIN_ID"]}
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    args = ["car", "bb7", "--virtual-dir", str(tmp_path / "hw"), "--role", "follower"]
+    args += ["--gps-mode", "off", "--ros-args", "-p", "sensor_timeout:=1.0"]
+    car = subprocess.Popen(
+        ["bash", "-c", CAR_ONLY_SCRIPT, "car-only", str(venv), plan.mode, "--", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    side = SpinningNode(ros_context, "sats_test_car_only")
+    got: dict[str, int] = {}
+    try:
+        for topic, kind, qos in (
+            ("sensor_data", SensorData, qos_profile_sensor_data),
+            ("camera/blocks", BlockInfo, qos_profile_sensor_data),
+            ("controller_command", ControllerCommand, OUTPUT_QOS),
+            ("status", CarStatus, STATUS_QOS),
+        ):
+            got[topic] = 0
+
+            def count(_: Any, t: str = topic) -> None:
+                got[t] += 1
+
+            side.node.create_subscription(kind, f"/bb7/{topic}", count, qos)
+        arrived = wait_for(
+            lambda: all(n >= 3 for n in got.values()) or car.poll() is not None, 60.0
+        )
+        assert arrived and car.poll() is None, (got, car.poll())
+    finally:
+        side.close()
+        output = stop_process(car)
+    assert "bb7: running sensor_hub, camera, controller in one process" in output, output
+    assert "bb7: stopped, PWM neutral" in output, output

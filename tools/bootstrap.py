@@ -11,7 +11,8 @@ smaller ones; ``make run`` asks for sim, ``make test`` for test, a car for car).
 * on a machine neither serves (no native ROS and no wheels for it), stop with one sentence.
 
 Each stage records a fingerprint of its inputs (one per requirement file) and is skipped when
-nothing changed, so a second run costs a few seconds. Standard library only: this runs before anything is installed.
+nothing changed, so a second run costs a few seconds. Standard library only: this runs before
+anything is installed.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def wheels_supported(machine: str, system: str, version: tuple[int, int]) -> boo
     return system == "Linux" and machine.lower() in WHEEL_MACHINES and version in WHEEL_PYTHONS
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _python_version(exe: str) -> tuple[int, int] | None:
     try:
         out = subprocess.run(
@@ -250,6 +251,12 @@ def ensure_venv(plan: Plan, role: str, venv: Path = VENV) -> bool:
     reqs = [arg for f in files for arg in ("-r", str(f))]
     run(pip + reqs + ["-c", str(constraints_for(plan, venv))])
     (venv / ".sats-mode").write_text(plan.mode + "\n")
+    record_installed(role, plan, venv)
+    return True
+
+
+def record_installed(role: str, plan: Plan, venv: Path = VENV) -> None:
+    """Stamp the role's files as installed in ``venv``; the role if it is the largest yet."""
     stamp = DepsStamp.read(venv)
     # Files installed under other pins are stale now: dropped, so a later role reinstalls them.
     stamp.files = {
@@ -257,11 +264,12 @@ def ensure_venv(plan: Plan, role: str, venv: Path = VENV) -> bool:
         for name, value in stamp.files.items()
         if (REQUIREMENTS / name).is_file() and value == file_fingerprint(REQUIREMENTS / name, plan)
     }
-    stamp.files.update({f.name: file_fingerprint(f, plan) for f in files})
+    stamp.files.update(
+        {f.name: file_fingerprint(f, plan) for f in requirement_files(role, plan.mode)}
+    )
     if stamp.role is None or ROLES.index(role) > ROLES.index(stamp.role):
         stamp.role = role
     stamp.write(venv)
-    return True
 
 
 def constraints_for(plan: Plan, venv: Path = VENV) -> Path:
