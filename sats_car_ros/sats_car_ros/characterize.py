@@ -41,7 +41,6 @@ from typing import Any, NoReturn
 import numpy as np
 import numpy.typing as npt
 import yaml  # type: ignore[import-untyped]
-from scipy.optimize import curve_fit  # type: ignore[import-untyped]
 
 from sats_car_ros.motor import MAX_VOLTAGE, MotorParams, simulate_wheel
 
@@ -379,6 +378,14 @@ def fit_wheel(
     max_delay = min(0.5, 0.25 * shortest)
     lower = [1e-3, 0.0] + [-np.inf] * len(p0_pairs)
     upper = [shortest, max_delay] + [np.inf] * len(p0_pairs)
+    try:
+        # The station role's: a car set up with ROLE=car records (--save-csv) without scipy.
+        from scipy.optimize import curve_fit  # type: ignore[import-untyped]  # noqa: PLC0415
+    except ImportError as err:
+        raise CharacterisationError(
+            "the fit needs scipy (make setup ROLE=station): fit a --save-csv recording on the "
+            "station with --from-csv"
+        ) from err
     try:
         popt, _ = curve_fit(
             _step_response, x, y, p0=[tau0, 0.0, *p0_pairs], bounds=(lower, upper), maxfev=20000
