@@ -125,10 +125,14 @@ def _image_points(
     if not plate_visible(view):
         return None
     pts = _corners(view, plate)
-    if any(z < 0.01 for _, _, z in pts):
-        return None
     fx, fy, cx, cy = _intrinsics(camera)
-    return [cx + fx * x / z for x, _, z in pts], [cy + fy * y / z for _, y, z in pts]
+    us, vs = [], []
+    for x, y, z in pts:
+        if z < 0.01:
+            return None
+        us.append(cx + fx * x / z)
+        vs.append(cy + fy * y / z)
+    return us, vs
 
 
 def project_plate(
@@ -192,23 +196,17 @@ class PlateProjector:
         if uv is None:
             return None
         us, vs = uv
-        w, h = self.camera.width, self.camera.height
-        left, right = min(us), max(us)
-        top, bottom = min(vs), max(vs)
-        sigma = self.noise.edge_sigma_px
-        if sigma > 0.0:
-            jitter = self.rng.normal(0.0, sigma, 4).tolist()
-            left, right, top, bottom = (
-                left + jitter[0],
-                right + jitter[1],
-                top + jitter[2],
-                bottom + jitter[3],
-            )
+        left, right, top, bottom = min(us), max(us), min(vs), max(vs)
+        noise = self.noise
+        if noise.edge_sigma_px > 0.0:
+            j0, j1, j2, j3 = self.rng.normal(0.0, noise.edge_sigma_px, 4).tolist()
+            left, right, top, bottom = left + j0, right + j1, top + j2, bottom + j3
         # The camera only reports the part of the plate inside the image.
+        w, h = self.camera.width, self.camera.height
         left, right = max(left, -0.5), min(right, w - 0.5)
         top, bottom = max(top, -0.5), min(bottom, h - 0.5)
         width, height = right - left, bottom - top
-        if width < 1.0 or height < 1.0 or width * height < self.noise.min_area_px:
+        if width < 1.0 or height < 1.0 or width * height < noise.min_area_px:
             return None
         return Block(
             TYPE_COLOR_CODE,
@@ -253,7 +251,7 @@ class PlateProjector:
         The Pixy sends the biggest blocks first; the nearest plate is the biggest.
         """
         blocks: list[Block] = []
-        for view in sorted(views, key=lambda v: v.range_m):
+        for view in sorted(views, key=_range) if len(views) > 1 else views:
             if self.noise.dropout and self.rng.random() < self.noise.dropout:
                 continue
             block = self.plate_block(view)
@@ -262,6 +260,10 @@ class PlateProjector:
         if self.noise.false_positive and self.rng.random() < self.noise.false_positive:
             blocks.append(self.false_block())
         return blocks
+
+
+def _range(view: PlateView) -> float:
+    return view.range_m
 
 
 @dataclass(slots=True)

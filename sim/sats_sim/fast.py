@@ -29,7 +29,13 @@ from sats_pixy.estimators import EstimatorSettings, FrameEstimate, FrameEstimato
 from sats_pixy.virtual import PixyNoise, PlateProjector, PlateView
 from sats_sim.attacks import Attack, AttackScenario, SensorFrame, Tamper, View
 from sats_sim.dynamics import CarParams, CarState, Dynamics
-from sats_sim.sensors import CAR_WIDTH_M, NoiseParams, SensorModel, Values
+from sats_sim.sensors import (
+    CAR_WIDTH_M,
+    NORMALS_PER_READING,
+    NoiseParams,
+    SensorModel,
+    Values,
+)
 from sats_sim.track import load_track
 
 FloatArray = npt.NDArray[np.float64]
@@ -228,12 +234,19 @@ class FastSim:
         length = params.length_m
         attacked = bool(self.tamper.attacks)
         readings: list[Values] = []
+        # Every car's noise in one draw, the same numbers as car by car; not when an attack on
+        # the camera may draw its own between two cars' readings.
+        draws: list[Any] = (
+            [None] * len(states)
+            if attacked
+            else self.sensors.rng.standard_normal((len(states), NORMALS_PER_READING)).tolist()
+        )
         # One pass per car in plain floats: numpy across the cars was measured slower for up to
         # ten cars (sats_sim.dynamics), so the savings are in what each car does not build.
         for k, core in enumerate(self.cores):
             state = states[k]
             ahead = states[k - 1] if k else None
-            r = self.sensors.values(state, params, ahead)
+            r = self.sensors.values(state, params, ahead, draws[k])
             readings.append(r)
             left, right, front, lat, lon, yaw, bearings, fwd, side = r
             gap = fwd - length

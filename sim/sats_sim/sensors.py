@@ -7,6 +7,7 @@ through the virtual Tiva C and the virtual Pixy, so both see the same world.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,8 @@ class Reading:
     target_right_m: float
 
 
+NORMALS_PER_READING = 7
+
 Values = tuple[float, float, float, float, float, float, tuple[float, ...], float, float]
 """A :class:`Reading`'s fields in order (left, right, front, lat, lon, yaw, bearings, target
 ahead, target right)."""
@@ -60,14 +63,24 @@ class SensorModel:
     def read(self, me: CarState, params: CarParams, ahead: CarState | None) -> Reading:
         return Reading(*self.values(me, params, ahead))
 
-    def values(self, me: CarState, params: CarParams, ahead: CarState | None) -> Values:
+    def values(
+        self,
+        me: CarState,
+        params: CarParams,
+        ahead: CarState | None,
+        normals: Sequence[float] | None = None,
+    ) -> Values:
         """:meth:`read`'s fields as a plain tuple, in :class:`Reading`'s order, drawing the same
         noise: fast mode reads every car at every tick, where building a frozen dataclass each
-        time cost a fifth of the reading."""
+        time cost a fifth of the reading.
+
+        ``normals``: this reading's seven standard normal draws, when the caller drew several
+        readings' at once from :attr:`rng` (the same numbers as one reading after the other).
+        """
         n = self.noise
         # Python floats, not numpy scalars: they flow on into the controller core, whose
         # arithmetic on numpy scalars costs several times as much (the values are the same).
-        g = self.rng.standard_normal(7).tolist()
+        g = self.rng.standard_normal(NORMALS_PER_READING).tolist() if normals is None else normals
         front = 0.0
         bearings: tuple[float, ...] = ()
         fwd = right = math.nan
