@@ -17,7 +17,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- PyPI only (requirements/python.txt): mcap, mcap-ros2-support, rosbags, foxglove-sdk -->
+  <!-- PyPI only (requirements/sim.txt, station.txt, test.txt): mcap, mcap-ros2-support, foxglove-sdk, rosbags -->
 
   <export>
     <build_type>ament_python</build_type>

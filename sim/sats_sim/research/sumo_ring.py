@@ -67,7 +67,9 @@ def sumo_home() -> Path:
     try:
         import sumo  # type: ignore[import-untyped]  # noqa: PLC0415
     except ImportError as err:
-        raise OSError("eclipse-sumo is not installed (requirements/python.txt)") from err
+        raise OSError(
+            "eclipse-sumo is not installed (requirements/research.txt: make setup ROLE=research)"
+        ) from err
     return Path(sumo.SUMO_HOME)
 
 
