@@ -230,6 +230,9 @@ def test_the_stamp_survives_garbage(fake_tree: Path) -> None:
     (fake_tree / ".sats-deps").write_text("5f2d5ea\nrole nonsense\n\x00\n")
     assert bootstrap.default_role(fake_tree) == "test"
     assert stale("car", fake_tree) == ["car.txt", "car-ros.txt"]
+    (fake_tree / ".sats-deps").write_bytes(b"role car\n\xff\xfe car.txt\n")
+    assert bootstrap.default_role(fake_tree) == "test"
+    assert stale("car", fake_tree) == ["car.txt", "car-ros.txt"]
 
 
 def test_second_setup_run_does_nothing() -> None:

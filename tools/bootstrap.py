@@ -200,8 +200,8 @@ class DepsStamp:
         stamp = cls()
         try:
             lines = (venv / ".sats-deps").read_text().splitlines()
-        except OSError:
-            return stamp
+        except (OSError, UnicodeDecodeError):
+            return stamp  # none, or unreadable: everything is installed again
         for line in lines:
             key, _, value = line.partition(" ")
             if key == "role" and value in ROLES:
