@@ -4,7 +4,8 @@
         [--baseline REV]
 
 Fast mode: simulated seconds per wall second for 2 and 10 cars (goals: >= 200x real time for
-2, >= 50x for 10), the best of ``--rounds`` runs, each in its own process. ``--baseline REV``
+2, >= 50x for 10), and per CPU second of the run, the best of ``--rounds`` runs, each in its own
+process. ``--baseline REV``
 also times the fast mode of git revision REV (its Python packages, unpacked into a temporary
 folder and put first on the path), interleaved run by run with this tree's, so both see the
 same load. SIL: total CPU time of the simulator and every node process for a 2-car run, as a
@@ -35,11 +36,11 @@ PACKAGES = ("sim", "sats_car_ros", "sats_pixy", "sats_sensor_hub")
 CARS = (2, 10)
 
 
-def fast_speed(cars: int, seconds: float) -> float:
-    """Simulated seconds per wall second of one fast-mode run (no ROS)."""
-    started = time.perf_counter()
+def fast_speed(cars: int, seconds: float) -> tuple[float, float]:
+    """Simulated seconds per wall second and per CPU second of one fast-mode run (no ROS)."""
+    started, cpu = time.perf_counter(), time.process_time()
     run_fast(Scenario(cars=cars, duration_s=seconds))
-    return seconds / (time.perf_counter() - started)
+    return seconds / (time.perf_counter() - started), seconds / (time.process_time() - cpu)
 
 
 def unpack(rev: str, into: Path) -> list[str]:
@@ -55,7 +56,7 @@ def unpack(rev: str, into: Path) -> list[str]:
     return [str(into / p) for p in PACKAGES]
 
 
-def timed_run(cars: int, seconds: float, path: list[str] | None) -> float:
+def timed_run(cars: int, seconds: float, path: list[str] | None) -> tuple[float, float]:
     """One fast-mode run in a fresh interpreter: this tree's, or the one on ``path``."""
     env = dict(os.environ)
     if path:
@@ -71,7 +72,7 @@ def timed_run(cars: int, seconds: float, path: list[str] | None) -> float:
     if path:
         # The baseline must really be the other revision's code, not this tree's.
         assert all(p.startswith(tuple(path)) for p in result["modules"]), result["modules"]
-    return float(result["speed"])
+    return float(result["speed"]), float(result["cpu_speed"])
 
 
 def sil_cpu(seconds: float) -> tuple[float, float]:
@@ -92,9 +93,9 @@ def sil_cpu(seconds: float) -> tuple[float, float]:
 
 
 def worker(cars: int, seconds: float) -> None:
-    speed = fast_speed(cars, seconds)
+    speed, cpu_speed = fast_speed(cars, seconds)
     modules = [sats_sim.fast.__file__, sats_pixy.virtual.__file__]
-    print(json.dumps({"speed": speed, "modules": modules}))
+    print(json.dumps({"speed": speed, "cpu_speed": cpu_speed, "modules": modules}))
 
 
 def main() -> int:
@@ -114,21 +115,25 @@ def main() -> int:
         sides: dict[str, list[str] | None] = {"this tree": None}
         if args.baseline:
             sides[f"baseline {args.baseline}"] = unpack(args.baseline, Path(tmp))
-        best: dict[tuple[str, int], float] = {}
+        best: dict[tuple[str, int], tuple[float, float]] = {}
         for _ in range(args.rounds):
             for cars in CARS:
                 for name, path in sides.items():
-                    speed = timed_run(cars, args.seconds, path)
-                    best[name, cars] = max(best.get((name, cars), 0.0), speed)
+                    wall, cpu = timed_run(cars, args.seconds, path)
+                    old_wall, old_cpu = best.get((name, cars), (0.0, 0.0))
+                    best[name, cars] = (max(old_wall, wall), max(old_cpu, cpu))
+    print(f"fast mode, best of {args.rounds} runs of {args.seconds:.0f} s simulated:")
     for cars in CARS:
-        line = f"fast mode, {cars:2d} cars: " + ", ".join(
-            f"{name} {best[name, cars]:6.1f}x" for name in sides
-        )
-        if args.baseline:
-            line += (
-                f" ({best['this tree', cars] / best[f'baseline {args.baseline}', cars]:.1f} times)"
-            )
-        print(line + f" real time (best of {args.rounds}, {args.seconds:.0f} s simulated)")
+        for name in sides:
+            wall, cpu = best[name, cars]
+            line = f"  {cars:2d} cars, {name}: {wall:6.1f}x real time"
+            if args.baseline and name == "this tree":
+                base_wall, base_cpu = best[f"baseline {args.baseline}", cars]
+                line += f" ({wall / base_wall:.1f} times the baseline; per CPU-s "
+                line += f"{cpu / base_cpu:.1f} times)"
+            # Simulated seconds per CPU second: less at the mercy of the other work on the
+            # machine than the wall clock (it still shares caches and cores with it).
+            print(line + f", {cpu:6.1f} simulated s per CPU-s")
     print(f"load average {os.getloadavg()[0]:.1f} at the end of fast mode")
     if not args.no_sil:
         cpu, wall = sil_cpu(args.sil_seconds)
