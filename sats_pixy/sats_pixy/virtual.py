@@ -63,18 +63,20 @@ class Plate:
 THESIS_PLATE = Plate()
 
 
-Corners = list[tuple[float, float, float]]
+Vec = tuple[float, float, float]
 
 
-def _corners(view: PlateView, plate: Plate) -> Corners:
-    """:func:`plate_corners_camera` in plain floats: fast mode projects a plate per car and tick,
-    where numpy's per-call overhead on six points cost ten times the arithmetic. The operations
-    and their order are those of the vector form ``centre + du·u + dv·v``, so the results agree
-    to the last bit or so."""
+def _plate_frame(view: PlateView, plate: Plate) -> tuple[Vec, Vec, Vec, float, float]:
+    """The plate centre and its right and down axes in the camera frame, and its half width and
+    height: the corners are ``centre + du·u + dv·v`` for du = ±hw or 0, dv = ±hh.
+
+    Plain floats: fast mode projects a plate per car and tick, where numpy's per-call overhead
+    on six points cost ten times the arithmetic. The operations and their order are those of the
+    former vector form, so the results agree to the last bit."""
     theta = math.radians(view.bearing_deg)
     psi = math.radians(view.relative_heading_deg)
     roll = math.radians(view.roll_deg)
-    cx, cy, cz = (
+    centre = (
         view.range_m * math.sin(theta),
         -view.height_offset_m,
         view.range_m * math.cos(theta),
@@ -83,13 +85,14 @@ def _corners(view: PlateView, plate: Plate) -> Corners:
     c_roll, s_roll = math.cos(roll), math.sin(roll)
     # across = the car ahead's right (cos ψ, 0, −sin ψ), down = (0, 1, 0), rotated by the roll:
     # u = across·cos(roll) − down·sin(roll), v = down·cos(roll) + across·sin(roll).
-    ux, uy, uz = c_psi * c_roll, -s_roll, -s_psi * c_roll
-    vx, vy, vz = c_psi * s_roll, c_roll, -s_psi * s_roll
-    hw, hh = plate.width_m / 2.0, plate.height_m / 2.0
-    return [
-        (cx + du * ux + dv * vx, cy + du * uy + dv * vy, cz + du * uz + dv * vz)
-        for du, dv in ((-hw, -hh), (0.0, -hh), (hw, -hh), (hw, hh), (0.0, hh), (-hw, hh))
-    ]
+    u = (c_psi * c_roll, -s_roll, -s_psi * c_roll)
+    v = (c_psi * s_roll, c_roll, -s_psi * s_roll)
+    return centre, u, v, plate.width_m / 2.0, plate.height_m / 2.0
+
+
+def _offsets(hw: float, hh: float) -> tuple[tuple[float, float], ...]:
+    """(du, dv) of the corners, in :func:`plate_corners_camera`'s row order."""
+    return ((-hw, -hh), (0.0, -hh), (hw, -hh), (hw, hh), (0.0, hh), (-hw, hh))
 
 
 def plate_corners_camera(view: PlateView, plate: Plate = THESIS_PLATE) -> Array:
@@ -98,7 +101,13 @@ def plate_corners_camera(view: PlateView, plate: Plate = THESIS_PLATE) -> Array:
     Rows: top-left, top-middle, top-right, bottom-right, bottom-middle, bottom-left, left and
     right as seen from behind the car ahead (from the camera).
     """
-    return np.array(_corners(view, plate))
+    (cx, cy, cz), (ux, uy, uz), (vx, vy, vz), hw, hh = _plate_frame(view, plate)
+    return np.array(
+        [
+            (cx + du * ux + dv * vx, cy + du * uy + dv * vy, cz + du * uz + dv * vz)
+            for du, dv in _offsets(hw, hh)
+        ]
+    )
 
 
 def plate_visible(view: PlateView) -> bool:
@@ -124,14 +133,16 @@ def _image_points(
     """The u and v of :func:`project_plate`'s corners, or ``None`` as it says."""
     if not plate_visible(view):
         return None
-    pts = _corners(view, plate)
-    fx, fy, cx, cy = _intrinsics(camera)
+    (cx, cy, cz), (ux, uy, uz), (vx, vy, vz), hw, hh = _plate_frame(view, plate)
+    fx, fy, px, py = _intrinsics(camera)
     us, vs = [], []
-    for x, y, z in pts:
+    # The corners of plate_corners_camera, projected as they come.
+    for du, dv in _offsets(hw, hh):
+        z = cz + du * uz + dv * vz
         if z < 0.01:
             return None
-        us.append(cx + fx * x / z)
-        vs.append(cy + fy * y / z)
+        us.append(px + fx * (cx + du * ux + dv * vx) / z)
+        vs.append(py + fy * (cy + du * uy + dv * vy) / z)
     return us, vs
 
 
