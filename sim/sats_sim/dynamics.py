@@ -70,16 +70,29 @@ class Dynamics:
 
     def __init__(self, ref_lat_deg: float) -> None:
         self.m_lat, self.m_lon = metres_per_degree(ref_lat_deg)
+        self._params: CarParams | None = None
+        self._coefficients = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def _coefficients_of(self, params: CarParams) -> tuple[float, ...]:
+        """(b·V left, deadband left, a left, the same right, 1/L): of the last car's parameters,
+        kept while the next car has the same ones (every car of a run does)."""
+        if params is not self._params:
+            ml, mr = params.left, params.right
+            self._coefficients = (
+                ml.b * ml.max_voltage, ml.deadband, ml.a,
+                mr.b * mr.max_voltage, mr.deadband, mr.a,
+                1.0 / params.effective_track_m,
+            )  # fmt: skip
+            self._params = params
+        return self._coefficients
 
     def step(
         self, state: CarState, params: CarParams, pwm_left: float, pwm_right: float, dt_s: float
     ) -> None:
         """Advance ``state`` in place by ``dt_s`` with the PWM commands held (RK4)."""
-        ml, mr = params.left, params.right
-        fl = ml.b * ml.max_voltage * _drive(pwm_left, ml.deadband)
-        fr = mr.b * mr.max_voltage * _drive(pwm_right, mr.deadband)
-        al, ar = ml.a, mr.a
-        inv_l = 1.0 / params.effective_track_m
+        gain_l, deadband_l, al, gain_r, deadband_r, ar, inv_l = self._coefficients_of(params)
+        fl = gain_l * _drive(pwm_left, deadband_l)
+        fr = gain_r * _drive(pwm_right, deadband_r)
         inv_mlat, inv_mlon = 1.0 / self.m_lat, 1.0 / self.m_lon
         cos, sin = math.cos, math.sin
         # The four stages of f(ψ, vL, vR) = (v·cos ψ/m_lat, v·sin ψ/m_lon, (vL − vR)/L, aL·vL + fL,

@@ -290,10 +290,10 @@ class FastSim:
         self.readings = readings
         if self.master is not None:
             self.master.step(self)
+        master, move, dt = self.master, self.dyn.step, self.dt
         for k, (core, state) in enumerate(zip(self.cores, states, strict=True)):
-            allowed = self.master.allowed(k, t) if self.master is not None else True
-            out = core.tick(t, allowed)
-            self.dyn.step(state, params, out.pwm_out_l, out.pwm_out_r, self.dt)
+            out = core.tick(t, master.allowed(k, t) if master is not None else True)
+            move(state, params, out.pwm_out_l, out.pwm_out_r, dt)
         if record:
             self._record(readings)
         self.t += self.dt
