@@ -33,6 +33,7 @@ from typing import Any
 
 import yaml  # type: ignore[import-untyped]
 
+from sats_car_ros.runtime import EXECUTOR_ENV
 from sats_launch.supervisor import Child, Supervisor
 
 NODES = ("sensor_hub", "camera", "controller")
@@ -56,6 +57,11 @@ class CarOptions:
     virtual_dir: str | None = None
     """Bench hardware in this folder ('' = a new temporary folder); None = the car's own."""
     processes: bool = False
+    executor: str = ""
+    """``events``/``single`` (``sats_car_ros.runtime``); '' = ``$SATS_EXECUTOR`` or events."""
+    node_params: str = ""
+    """A YAML file ``{sensor_hub|camera|controller: {name: value}}``: per-node overrides that
+    win over the parameter file and the fleet's decisions (the simulator's cars use it)."""
     stop_on_eof: bool = False
     ros_args: list[str] = field(default_factory=list)
     """More ROS arguments for every node (after ``--ros-args``)."""
@@ -128,12 +134,54 @@ def _check_params_file(path: str) -> str | None:
     return None
 
 
+class NodeParamsError(ValueError):
+    """A ``--node-params`` file that cannot be used; the message names the file."""
+
+
+def check_node_params(path: str) -> str | None:
+    """The one-line reason a ``--node-params`` file cannot be used, or None."""
+    try:
+        load_node_params(path)
+    except NodeParamsError as err:
+        return str(err)
+    return None
+
+
+def load_node_params(path: str) -> dict[str, dict[str, Any]]:
+    """``--node-params FILE``: per-node parameter values (see ``CarOptions.node_params``)."""
+    out: dict[str, dict[str, Any]] = {n: {} for n in NODES}
+    if not path:
+        return out
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise NodeParamsError(f"--node-params {path}: {' '.join(str(err).split())}") from None
+    if not isinstance(data, dict):
+        raise NodeParamsError(f"--node-params {path}: expected a mapping of node names")
+    for node, values in data.items():
+        if node not in NODES:
+            raise NodeParamsError(
+                f"--node-params {path}: {node!r} is not one of {', '.join(NODES)}"
+            )
+        if not isinstance(values, dict) or not all(isinstance(k, str) for k in values):
+            raise NodeParamsError(f"--node-params {path}: {node}: expected name: value pairs")
+        out[node].update(values)
+    return out
+
+
 def run_car(opts: CarOptions) -> int:
     problem = _check_params_file(opts.params_file)
+    try:
+        explicit = load_node_params(opts.node_params)
+    except NodeParamsError as err:
+        problem = problem or str(err)
     if problem:
         print(f"sats-launch: error: {problem}", file=sys.stderr)
         return 2
     os.environ.update(opts.env)
+    if opts.executor:
+        # Every node of the car, in this process or in the node processes it starts.
+        os.environ[EXECUTOR_ENV] = opts.executor
     hardware: Any = None  # sats_launch.virtual.VirtualHardware
     try:
         if opts.virtual_dir is not None:
@@ -143,7 +191,7 @@ def run_car(opts: CarOptions) -> int:
             folder = Path(opts.virtual_dir or tempfile.mkdtemp(prefix=f"sats-{opts.name}-"))
             hardware = VirtualHardware(folder, gps=opts.gps_mode != "off")
             say(f"{opts.name}: virtual hardware: {hardware.describe()}")
-        overrides = _merge(node_overrides(opts), hardware.overrides() if hardware else {})
+        overrides = _merge(node_overrides(opts), hardware.overrides() if hardware else {}, explicit)
         if opts.processes:
             return _run_processes(opts, overrides)
         # rclpy and the node classes only here: --processes and --help stay light.

@@ -1,7 +1,8 @@
 """``sats-launch``: start one car, the station, the simulator, or a whole fleet.
 
     sats-launch car bbN [--fleet F | --params-file F --role R --gps-mode M] [--virtual]
-                        [--processes] [--security] [--stop-on-eof]
+                        [--processes] [--executor events|single] [--node-params F]
+                        [--security] [--stop-on-eof]
                         [--key-from-stdin | --insecure] [--ros-args ...]
     sats-launch station [--fleet F] [--listen H] [--port P] [--bag-folder D | --no-record]
                         [--insecure]
@@ -27,8 +28,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from sats_car_ros.runtime import EXECUTORS
 from sats_launch import keys, remote, security
-from sats_launch.car import CarOptions, run_car
+from sats_launch.car import CarOptions, check_node_params, run_car
 from sats_launch.car import _check_params_file as check_params_file
 from sats_launch.fleet import GPS_MODES, ROLES, Fleet, FleetError, load_fleet, valid_name
 from sats_launch.supervisor import Child, Supervisor
@@ -119,6 +121,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="where the virtual hardware lives (implies --virtual; default: a temporary folder)",
     )
     car.add_argument("--processes", action="store_true", help="three node processes instead of one")
+    car.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="",
+        help="rclpy executor of every node: events (default, or $SATS_EXECUTOR) or single "
+        "(SingleThreadedExecutor, more CPU per message)",
+    )
+    car.add_argument(
+        "--node-params",
+        metavar="FILE.yaml",
+        default="",
+        help="per-node parameter values {sensor_hub|camera|controller: {name: value}}, "
+        "over the parameter file (the simulator's cars)",
+    )
     car.add_argument(
         "--stop-on-eof",
         action="store_true",
@@ -220,7 +236,7 @@ def cmd_car(args: argparse.Namespace, ros_args: list[str]) -> int:
     env = _security_env(args.security, args.enclave or f"/sats/{args.name}")
     if args.key_from_stdin and args.insecure:
         raise UsageError("--key-from-stdin and --insecure: choose one")
-    problem = check_params_file(params)
+    problem = check_params_file(params) or check_node_params(args.node_params)
     if problem:  # one line, before anything about the key is said or read
         raise UsageError(problem)
     if args.key_from_stdin:
@@ -252,6 +268,8 @@ def cmd_car(args: argparse.Namespace, ros_args: list[str]) -> int:
             gps_mode=gps_mode,
             virtual_dir=virtual_dir,
             processes=args.processes,
+            executor=args.executor,
+            node_params=args.node_params,
             stop_on_eof=args.stop_on_eof,
             ros_args=ros_args,
             env=env,

@@ -10,12 +10,13 @@ from typing import Any
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 
 from sats_car_ros import stop_request
 from sats_car_ros.controller_node import ControllerNode
 from sats_car_ros.pwm import PwmError
+from sats_car_ros.runtime import make_executor, spin
 from sats_launch.car import CarOptions, global_ros_args, say, watch_stdin
 from sats_pixy.config import ConfigError as CameraConfigError
 from sats_pixy.node import CameraNode
@@ -32,7 +33,7 @@ def run_in_process(opts: CarOptions, overrides: dict[str, dict[str, Any]]) -> in
     controller: ControllerNode | None = None
     hub: SensorHubNode | None = None
     camera: CameraNode | None = None
-    executor: SingleThreadedExecutor | None = None
+    executor: Any = None
     code = 0
     try:
         try:
@@ -51,16 +52,16 @@ def run_in_process(opts: CarOptions, overrides: dict[str, dict[str, Any]]) -> in
             reason = " ".join(str(err).split()) or type(err).__name__
             print(f"sats-launch: error: {opts.name}: {reason}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        executor = make_executor(opts.executor or None)
         for node in (controller, hub, camera):
             executor.add_node(node)
         if opts.stop_on_eof:
             watch_stdin(lambda: os.kill(os.getpid(), signal.SIGTERM))
         say(
             f"{opts.name}: running sensor_hub, camera, controller in one process "
-            f"(pid {os.getpid()}, one executor)"
+            f"(pid {os.getpid()}, one {type(executor).__name__})"
         )
-        stop_request.spin(executor, stop)
+        spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as err:
@@ -75,12 +76,12 @@ def run_in_process(opts: CarOptions, overrides: dict[str, dict[str, Any]]) -> in
             controller.shutdown()
         if camera is not None:
             camera.close()
+        if executor is not None:  # its callbacks go before the nodes' entities
+            executor.shutdown(timeout_sec=1.0)
         for node in (camera, hub, controller):
             if node is not None:
                 with contextlib.suppress(Exception):
                     node.destroy_node()
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
         if controller is not None:
             say(f"{opts.name}: stopped, PWM neutral")

@@ -6,12 +6,17 @@
 A thin node around ``bagio.BagWriter``: it discovers topics (every ``--discovery-period``, so a
 car that starts while recording is recorded from its first messages on), subscribes to each
 with the raw (serialized) rclpy subscription and a QoS compatible with every publisher
-(``qos.recording_qos``), and hands the CDR bytes with the DDS receive and source timestamps to
-the writer. SIGINT and SIGTERM stop it cleanly: what is queued is taken, the last chunk, the
-summary and ``metadata.yaml`` are written. SIGKILL loses at most the open chunk, at most
+(``qos.recording_qos``), and hands the CDR bytes to the writer. It spins rclpy's
+EventsExecutor (``sats_car_ros.runtime``): a message costs its callback, where the
+SingleThreadedExecutor rebuilt a wait set of every subscription around each one. The pinned
+rclpy's EventsExecutor cannot call a callback that takes the message's info, so the receive
+time is the callback's (``time.time_ns()``) and the publish time the same;
+``SATS_EXECUTOR=single`` records the DDS receive and source timestamps as before. SIGINT and
+SIGTERM stop it cleanly: what is queued is taken, the last chunk, the summary and
+``metadata.yaml`` are written. SIGKILL loses at most the open chunk, at most
 ``--flush-interval`` of data (``sats-bag salvage DIR`` makes such a bag readable).
 
-Log times are the DDS receive time; with ``--ros-args -p use_sim_time:=true`` (the
+Log times are the receive time; with ``--ros-args -p use_sim_time:=true`` (the
 software-in-the-loop) they are the node's clock, simulated time from ``/clock``, as rosbag2
 records, so a report reads the bag on the run's own time axis; nothing is recorded before the
 first ``/clock``. Discovery and flushing stay on the steady clock either way: simulated time
@@ -33,8 +38,8 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from sats_bag.bagio import BagError, BagWriter, TopicSpec
@@ -42,8 +47,10 @@ from sats_bag.qos import Qos, recording_qos
 from sats_bag.rosinit import init_with_stop_event
 from sats_bag.schema import DefinitionCache, DefinitionNotFoundError
 from sats_bag.topics import TopicSelection
+from sats_car_ros.runtime import SPIN_SLICE_S, is_events, make_executor
 
 PROG = "sats-record"
+STOP_POLL_S = 0.05  # how often the spin looks at a signal, the --duration and a write error
 
 
 def log(text: str) -> None:
@@ -133,7 +140,11 @@ class Recorder:
         selection: TopicSelection,
         definitions: DefinitionCache | None = None,
         say: Callable[[str], None] = log,
+        with_info: bool = True,
     ) -> None:
+        """``with_info``: take each message with its DDS timestamps (a two-argument callback,
+        which the pinned rclpy's EventsExecutor cannot call: without it the receive time is
+        the callback's and the publish time the same)."""
         self.node = node
         self.writer = writer
         self.selection = selection
@@ -143,6 +154,7 @@ class Recorder:
         self._warned: set[tuple[str, str]] = set()
         self._unusable: set[str] = set()
         self.received = 0
+        self.with_info = with_info
         self.fatal: str | None = None
         self._lock = threading.Lock()
         # Simulated time: log times from the node's clock (module docstring).
@@ -231,25 +243,30 @@ class Recorder:
         self.subscriptions[name] = (new, wanted)
         self.say(f"~ {name}: a new publisher needs {wanted.reliability} {wanted.durability}")
 
-    def _callback(self, topic: str) -> Callable[[bytes, dict[str, Any]], None]:
+    def _callback(self, topic: str) -> Callable[..., None]:
         writer = self.writer
         log_clock = self.log_clock
 
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
-            received = int(info.get("received_timestamp") or 0) or time.time_ns()
-            source = int(info.get("source_timestamp") or 0) or received
+        def store(data: bytes, received: int, source: int, sequence: int) -> None:
             if log_clock is not None:
                 received = log_clock.now().nanoseconds
             try:
-                writer.write(
-                    topic, data, received, source, int(info.get("publication_sequence_number") or 0)
-                )
+                writer.write(topic, data, received, source, sequence)
                 self.received += 1
             except (OSError, BagError) as err:
                 if self.fatal is None:
                     self.fatal = f"cannot write {topic}: {err}"
 
-        return on_message
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            received = int(info.get("received_timestamp") or 0) or time.time_ns()
+            source = int(info.get("source_timestamp") or 0) or received
+            store(data, received, source, int(info.get("publication_sequence_number") or 0))
+
+        def on_bytes(data: bytes) -> None:
+            now = time.time_ns()
+            store(data, now, now, 0)
+
+        return on_message if self.with_info else on_bytes
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -323,21 +340,31 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     stop = init_with_stop_event(raw)
     node = rclpy.create_node(args.node_name)
-    recorder = Recorder(node, writer, selection)
-    executor = SingleThreadedExecutor()
+    # The events executor: each message costs its callback, not a wait set rebuilt around
+    # every subscription (with SingleThreadedExecutor.spin_once that was most of the cost).
+    executor = make_executor()
+    recorder = Recorder(node, writer, selection, with_info=not is_events(executor))
     executor.add_node(node)
     steady = Clock(clock_type=ClockType.STEADY_TIME)
     node.create_timer(min(0.1, args.flush_interval / 4), writer.poll, clock=steady)
     node.create_timer(args.discovery_period, recorder.discover, clock=steady)
+    deadline = time.monotonic() + args.duration if args.duration else None
+    done = Future()
+
+    def check_done() -> None:
+        late = deadline is not None and time.monotonic() >= deadline
+        if (stop.is_set() or recorder.fatal is not None or late) and not done.done():
+            done.set_result(True)
+
+    node.create_timer(STOP_POLL_S, check_done, clock=steady)
     recorder.discover()
     log(f"recording to {out}")
-    deadline = time.monotonic() + args.duration if args.duration else None
     code = 0
     try:
-        while not stop.is_set() and recorder.fatal is None:
-            if deadline is not None and time.monotonic() >= deadline:
-                break
-            executor.spin_once(timeout_sec=0.05)
+        while not done.done():
+            # With a deadline: the pinned rclpy's EventsExecutor runs no timer without one
+            # (sats_car_ros.runtime).
+            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
         # Take what DDS has queued for us before closing: nothing received is lost.
         drain_until = time.monotonic() + 0.5
         last = -1

@@ -35,7 +35,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -77,6 +77,7 @@ from sats_car_ros.param_files import (
 from sats_car_ros.params import SPEC_BY_NAME, SPECS, ControllerConfig, ParamSpec, validate
 from sats_car_ros.path import GeoPath
 from sats_car_ros.pwm import PwmOutput
+from sats_car_ros.runtime import make_executor, spin
 from sats_car_ros.safety import SafetyState, SafetySupervisor, StopReason, reported
 
 # Commands and /master: every message matters and a late joiner needs the last one.
@@ -740,22 +741,31 @@ class ControllerNode(Node):
 def main(args: list[str] | None = None) -> None:
     stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
     node: ControllerNode | None = None
+    executor: Any = None
     try:
+        try:
+            # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
+            executor = make_executor()
+        except ValueError as err:  # a $SATS_EXECUTOR it does not know
+            print(f"sats-controller: error: {err}", file=sys.stderr)
+            raise SystemExit(2) from None
         try:
             node = ControllerNode()
         except ParamFileError as err:
             # A parameter file the car cannot use: one line, and no car that half-started.
             print(f"sats-controller: error: {' '.join(str(err).split())}", file=sys.stderr)
             raise SystemExit(2) from None
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        stop_request.spin(executor, stop)
+        spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         # Reached on SIGINT, SIGTERM (stop_request) and on any exception from a callback.
         if node is not None:
             node.shutdown()
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)  # its callbacks go before the node's entities
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -1,19 +1,20 @@
 """The ``camera`` node: camera blocks → ``camera/blocks`` (BlockInfo), counters → ``/diagnostics``.
 
-A reader thread waits on the source (Pixy serial or OpenCV) and hands each frame to the
-executor through a guard condition; the executor estimates bearing and distance
-(:class:`~sats_pixy.estimators.FrameEstimator`) and publishes one BlockInfo per frame. When no
-frame has come for 1.5 camera periods (a Pixy that sees nothing sends nothing), it publishes an
-empty BlockInfo every period instead, so the topic runs at the camera rate while the source
-works. While the source is down it publishes nothing (the controller sees the camera go stale),
-reports ERROR on ``/diagnostics`` and reopens it every second.
+A reader thread waits on the source (Pixy serial or OpenCV), estimates bearing and distance
+(:class:`~sats_pixy.estimators.FrameEstimator`) and publishes one BlockInfo per frame itself,
+as the sensor hub's reader does: a hand-over to the executor costs a wake-up per frame, and
+the events executor the car runs on (``sats_car_ros.runtime``) takes no guard conditions.
+When no frame has come for 1.5 camera periods (a Pixy that sees nothing sends nothing), it
+publishes an empty BlockInfo every period instead, so the topic runs at the camera rate while
+the source works. While the source is down it publishes nothing (the controller sees the
+camera go stale), reports ERROR on ``/diagnostics`` and reopens it every second.
 
 Stamps: a frame is stamped with the node's clock (ROS time; simulated time with
 ``use_sim_time``) once, when the reader thread takes it from the source, and the empty
-messages with the same clock, read under the same lock and only while no frame waits: so the
-stamps never go back, whatever the load. (Stamping at publication with that clock minus an age
-on the monotonic clock put two clocks' readings in one stamp: a preemption between them moved
-the stamp by its length, out of order with the next frame's.)
+messages (the executor's timer) with the same clock; each is stamped, estimated and published
+under one lock, so the stamps never go back, whatever the load. (Stamping at publication with
+that clock minus an age on the monotonic clock put two clocks' readings in one stamp: a
+preemption between them moved the stamp by its length, out of order with the next frame's.)
 
 On simulated time a frame taken while the clock still shows the previous frame's stamp waits
 for the clock to move on (at most ``SIM_INSTANT_WAIT_S`` of real time), as the sensor hub's
@@ -29,7 +30,6 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import rclpy
@@ -41,7 +41,7 @@ from rcl_interfaces.msg import (
     ParameterType,
 )
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -50,6 +50,7 @@ from sats_car_msgs.msg import Block as BlockMsg
 from sats_car_msgs.msg import BlockInfo
 from sats_car_ros import stop_request
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
+from sats_car_ros.runtime import make_executor, spin
 
 from .config import PARAMETERS, CameraConfig, ConfigError, ParameterSpec, load_config
 from .estimators import FrameEstimate, FrameEstimator
@@ -96,12 +97,23 @@ def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     return desc
 
 
+class NotInstalledError(ConfigError):
+    """The configuration needs a package this Python does not have (OpenCV)."""
+
+
 def make_source(config: CameraConfig) -> BlockSource:
     if config.source == "pixy":
         return PixySerialSource(config.pixy_port, config.pixy_baud, config.pixy_frame_gap)
-    # A Pixy car need not load the detectors.
-    from .kcf import KcfPlateDetector  # noqa: PLC0415
-    from .vision import ColorCodeDetector, VerticalEdgePlateDetector  # noqa: PLC0415
+    # A Pixy car need not load the detectors, nor have OpenCV (a car-role set-up has none).
+    try:
+        from .kcf import KcfPlateDetector  # noqa: PLC0415
+        from .vision import ColorCodeDetector, VerticalEdgePlateDetector  # noqa: PLC0415
+    except ImportError as err:
+        raise NotInstalledError(
+            f"source:=opencv needs OpenCV, which this Python cannot import ({err}); install "
+            "it (.venv/bin/pip install -c requirements/constraints.txt "
+            "opencv-python-headless) or use source:=pixy"
+        ) from None
 
     detector: Any
     if config.opencv_detector == "vertical_edge":
@@ -161,18 +173,18 @@ class CameraNode(Node):
         self._period = 1.0 / self.config.rate
         self._pub = self.create_publisher(BlockInfo, "camera/blocks", BLOCKS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self._frames: deque[tuple[Frame, Time]] = deque(maxlen=50)
+        # Held while a message is stamped, estimated and published (module docstring).
         self._lock = threading.Lock()
         self._open = False
         self._error = ""
         self._stop = threading.Event()
-        self._guard = self.create_guard_condition(self._drain)
         now = self._now_ns()
         self._last_frame_ns = now
         self._last_publish_ns = now
         self._published = {"published": 0, "published_empty": 0, "with_target": 0}
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._last_taken_ns = -1  # the stamp of the last frame taken
+        self._publish_error = ""
         self._empty_after = SIM_EMPTY_AFTER_PERIODS if self._sim_time else EMPTY_AFTER_PERIODS
         self._last_counters: dict[str, int] = {}
         self._last_published_total = 0
@@ -205,12 +217,24 @@ class CameraNode(Node):
                 continue
             if frame is not None:
                 self._wait_new_instant()
-                with self._lock:
-                    stamp = self.get_clock().now()
-                    self._frames.append((frame, stamp))
-                    self._last_taken_ns = stamp.nanoseconds
-                self._guard.trigger()
+                self._take(frame)
         self._close_source("stopped")
+
+    def _take(self, frame: Frame) -> None:
+        """Stamp, estimate and publish one frame (reader thread)."""
+        with self._lock:
+            stamp = self.get_clock().now()
+            self._last_taken_ns = stamp.nanoseconds
+            try:
+                self._publish(self.estimator.estimate(frame.blocks), stamp)
+            except Exception as exc:  # shutting down, or a bug: reported once, reading goes on
+                if not (self._stop.is_set() or not self.context.ok()) and (
+                    self._publish_error != repr(exc)
+                ):
+                    self._publish_error = repr(exc)
+                    self.get_logger().error(f"frame publication failed: {exc!r}")
+                return
+            self._last_frame_ns = stamp.nanoseconds
 
     def _set_state(self, is_open: bool, error: str) -> None:
         with self._lock:
@@ -236,31 +260,20 @@ class CameraNode(Node):
             if self._stop.wait(0.0005):
                 return
 
-    # Executor callbacks (one thread: a drain and a watchdog never interleave).
-    def _drain(self) -> None:
-        while True:
-            with self._lock:
-                if not self._frames:
-                    return
-                frame, stamp = self._frames.popleft()
-            self._publish(self.estimator.estimate(frame.blocks), stamp)
-            self._last_frame_ns = stamp.nanoseconds
-
+    # The executor's timer; it and the reader thread take turns under the lock.
     def _watchdog(self) -> None:
         period_ns = self._period * 1e9
         with self._lock:
-            # A frame taken but not yet drained is newer than any stamp read now could be
-            # older than: it goes out first, and this period needs no empty message.
-            if not self._open or self._frames:
+            if not self._open:
                 return
             now = self.get_clock().now()
             last_frame = max(self._last_frame_ns, self._last_taken_ns)
-        if (
-            now.nanoseconds - last_frame >= self._empty_after * period_ns
-            and now.nanoseconds - self._last_publish_ns >= 0.9 * period_ns
-        ):
-            self._publish(self.estimator.estimate(()), now)
-            self._published["published_empty"] += 1
+            if (
+                now.nanoseconds - last_frame >= self._empty_after * period_ns
+                and now.nanoseconds - self._last_publish_ns >= 0.9 * period_ns
+            ):
+                self._publish(self.estimator.estimate(()), now)
+                self._published["published_empty"] += 1
 
     def _publish(self, estimate: FrameEstimate, stamp: Time) -> None:
         msg = to_msg(estimate)
@@ -325,21 +338,33 @@ class CameraNode(Node):
 def main(args: list[str] | None = None) -> int:
     stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
     node: CameraNode | None = None
+    executor: Any = None
+    try:
+        # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
+        executor = make_executor()
+    except ValueError as exc:
+        print(f"sats-camera: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
     try:
         try:
             node = CameraNode()
+        except NotInstalledError as exc:
+            print(f"sats-camera: error: {exc}", file=sys.stderr)
+            return 2
         except (ConfigError, ParameterException) as exc:
             reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             print(f"sats-camera: bad parameter: {reason}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        stop_request.spin(executor, stop)
+        spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.close()
+        executor.shutdown(timeout_sec=1.0)
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -9,6 +9,7 @@ and reopens them.
 from __future__ import annotations
 
 import os
+import select
 import time
 from collections import deque
 from collections.abc import Callable
@@ -16,6 +17,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from .protocol import Block, PixyDecoder
+
+READ_CHUNK = 4096
 
 
 class SourceError(RuntimeError):
@@ -84,6 +87,9 @@ class PixySerialSource:
         if self._serial is None:
             raise SourceError(f"{self.port} is not open")
         deadline = time.monotonic() + timeout
+        fileno = getattr(self._serial, "fileno", None)
+        if fileno is not None:
+            return self._read_frame_fd(fileno(), deadline)
         while True:
             if self._frames:
                 return self._frames.popleft()
@@ -97,6 +103,29 @@ class PixySerialSource:
             done = self.decoder.feed(data) if data else self.decoder.flush()
             self._frames.extend(Frame(blocks, now) for blocks in done)
             if not self._frames and now >= deadline:
+                return None
+
+    def _read_frame_fd(self, fd: int, deadline: float) -> Frame | None:
+        """``read_frame`` on the port's descriptor: between frames one ``select`` until a byte
+        comes or the deadline (pyserial's read woke every ``frame_gap`` to find the line quiet,
+        and costs several times this in Python, at 50 frames a second on the car's core);
+        inside a frame, ``frame_gap`` of silence ends it, as before."""
+        while True:
+            if self._frames:
+                return self._frames.popleft()
+            in_frame = self.decoder.in_frame
+            wait = self.frame_gap if in_frame else max(0.0, deadline - time.monotonic())
+            try:
+                ready = select.select([fd], [], [], wait)[0]
+                data = os.read(fd, READ_CHUNK) if ready else b""
+            except OSError as exc:
+                raise SourceError(f"reading {self.port} failed: {_reason(exc)}") from exc
+            if ready and not data:
+                raise SourceError(f"reading {self.port} failed: the device went away")
+            now = time.monotonic()
+            done = self.decoder.feed(data) if data else self.decoder.flush()
+            self._frames.extend(Frame(blocks, now) for blocks in done)
+            if not self._frames and now >= deadline and not (in_frame and data):
                 return None
 
     def counters(self) -> dict[str, int]:

@@ -6,6 +6,11 @@ diagnostics timer. A port that fails to open or vanishes is reported and retried
 ``retry_period_s`` without the node dying; a frame older than ``max_age_s`` when it would be
 published is dropped and counted, never published late, and nothing is ever published twice.
 
+GPS: a GPS frame's fix goes out on ``gps`` at most every ``gps_period_s`` (0.1 s: the
+original hub published every fifth GPS frame, 10 Hz at the Tiva C's 50 Hz; the controller's
+high level and its GPS check run at 10 Hz), judged by the frames' stamps; ``sensor_data`` still
+carries every frame. ``gps_period_s: 0`` publishes every GPS frame.
+
 Clocks: stamps are ROS time (the node's clock); freshness and the link's rates are judged on
 the steady clock on a car, on simulated time with ``use_sim_time`` (a simulated board sends on
 simulated time, so a slow machine delays its frames in real time, never in simulated time).
@@ -27,6 +32,8 @@ Run: ``sats-sensor-hub --ros-args -r __ns:=/bb1 -p port:=/dev/ttyS5 -p gps_mode:
 from __future__ import annotations
 
 import contextlib
+import os
+import select
 import sys
 import threading
 import time
@@ -36,7 +43,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -44,6 +51,7 @@ from rclpy.time import Time
 from sats_car_msgs.msg import GpsData, SensorData
 from sats_car_ros import stop_request
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
+from sats_car_ros.runtime import make_executor, spin
 from sats_sensor_hub.config import (
     MAX_AGE_RANGE_S,
     PERFORMANCE_CAR_RANGE,
@@ -71,6 +79,10 @@ SENSOR_QOS = QoSProfile(
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10)
 DIAGNOSTICS_PERIOD_S = 1.0
 SIM_INSTANT_WAIT_S = 1.0
+READ_CHUNK = 65536
+GPS_PERIOD_S = 0.1  # the original's every fifth frame at 50 Hz
+GPS_PERIOD_RANGE_S = (0.0, 10.0)
+GPS_PERIOD_SLACK = 0.9  # a fix is due 90 % of a period after the last: a late frame is no skip
 
 
 def _descriptor(description: str, **kwargs: Any) -> ParameterDescriptor:
@@ -142,12 +154,42 @@ def declare_config(node: Node) -> HubConfig:
     return HubConfig.from_mapping({name: node.get_parameter(name).value for name in declared})
 
 
+def _read_available(ser: Any) -> bytes:
+    """What the port holds, waiting up to its read timeout for the first byte (b"": none).
+
+    One ``select`` and one ``os.read`` on the port's descriptor: pyserial's ``read(1)``,
+    ``in_waiting`` and ``read(n)`` cost several times that in Python per frame, at 50 frames
+    a second on the car's one core. A port without a descriptor is read through pyserial.
+    """
+    fileno = getattr(ser, "fileno", None)
+    if fileno is None:
+        data = ser.read(1)
+        waiting = ser.in_waiting if data else 0
+        return bytes(data + ser.read(waiting)) if waiting else bytes(data)
+    fd = fileno()
+    if not select.select([fd], [], [], ser.timeout)[0]:
+        return b""
+    data = os.read(fd, READ_CHUNK)
+    if not data:  # readable but empty: the device went away (as pyserial reports it)
+        raise OSError("device reports readiness to read but returned no data")
+    return data
+
+
 class SensorHubNode(Node):
     """One car's sensor hub: serial reader thread, publishers, 1 Hz diagnostics."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_config(self)
+        gps_period = self.declare_parameter(
+            "gps_period_s",
+            GPS_PERIOD_S,
+            _descriptor(
+                "a gps message at most this often, s (the original: every 5th frame, 10 Hz at "
+                "50 Hz); 0 = every GPS frame",
+                floating_point_range=_float_range(GPS_PERIOD_RANGE_S),
+            ),
+        ).value
         try:  # a key this node does not take (a typo, another node's): refused, named
             check_node_overrides(self, sys.argv)
         except ParamFileError as err:
@@ -175,6 +217,8 @@ class SensorHubNode(Node):
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._last_stamp_ns = -1
         self._warned_no_clock = False
+        self._gps_due_after_ns = round(float(gps_period) * GPS_PERIOD_SLACK * 1e9)
+        self._last_gps_ns: int | None = None
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
         self._stop = threading.Event()
         self._reader = threading.Thread(
@@ -253,14 +297,11 @@ class SensorHubNode(Node):
                 self.monitor.opened(mark)
                 log.info(f"{cfg.port} open at {cfg.baud} baud, gps_mode {cfg.gps_mode.value}")
             try:
-                data = ser.read(1)
+                data = _read_available(ser)
                 if not data:
                     mark = self.now_s()  # the read timed out: the port was drained
                     continue
                 next_mark = self.now_s()
-                waiting = ser.in_waiting
-                if waiting:
-                    data += ser.read(waiting)
             except OPEN_ERRORS as exc:
                 with_reason = describe(exc)
                 log.warning(
@@ -334,7 +375,7 @@ class SensorHubNode(Node):
         msg.right.distance = rgd
         msg.right.velocity = rgv
         self._sensor_pub.publish(msg)
-        if frame.gps and self._gps_pub is not None:
+        if frame.gps and self._gps_pub is not None and self._gps_due(stamp):
             g = gps_values(frame)
             gps = self._gps_msg
             gps.header.stamp = stamp
@@ -344,6 +385,15 @@ class SensorHubNode(Node):
             gps.ned.x, gps.ned.y, gps.ned.z = g[9], g[10], g[11]
             gps.accel.x, gps.accel.y, gps.accel.z = g[12], g[13], g[14]
             self._gps_pub.publish(gps)
+
+    def _gps_due(self, stamp: Any) -> bool:
+        """Whether this GPS frame's fix goes out (``gps_period_s``, by the frames' stamps)."""
+        ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        last = self._last_gps_ns
+        if last is not None and ns - last < self._gps_due_after_ns:
+            return False
+        self._last_gps_ns = ns
+        return True
 
     # -- diagnostics (executor) --------------------------------------------------------------
 
@@ -364,17 +414,26 @@ class SensorHubNode(Node):
 def main(args: list[str] | None = None) -> int:
     stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
     node: SensorHubNode | None = None
+    executor: Any = None
+    try:
+        # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
+        executor = make_executor()
+    except ValueError as exc:
+        print(f"sats-sensor-hub: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
     try:
         node = SensorHubNode()
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        stop_request.spin(executor, stop)
+        spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ParameterException) as exc:
         print(f"sats-sensor-hub: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

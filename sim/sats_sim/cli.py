@@ -169,6 +169,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulated time at most as fast as real time (for a person watching the page); "
         "by default the lockstep runs as fast as the slowest node allows",
     )
+    run.add_argument(
+        "--processes",
+        action="store_true",
+        help="each car as three node processes (before issue 16) instead of one process",
+    )
+    run.add_argument(
+        "--executor",
+        choices=("events", "single"),
+        help="the cars' rclpy executor (default events; single: SingleThreadedExecutor)",
+    )
     run.set_defaults(func=cmd_run)
 
     import sats_sim.commands

@@ -1,8 +1,13 @@
 """Software in the loop: the real nodes drive simulated cars through virtual hardware.
 
-Per car, as on the car itself, three processes: ``sats-sensor-hub`` reading a virtual Tiva C
-on a pseudo-terminal, ``sats-camera`` reading a virtual Pixy on another, and
-``sats-controller`` writing PWM into a virtual sysfs folder. This process owns the world: it
+Per car, as on the car itself (``sats-launch car``), one process with one executor
+(``sats_car_ros.runtime``) running the car's three nodes: the sensor hub reading a virtual
+Tiva C on a pseudo-terminal, the camera reading a virtual Pixy on another, and the controller
+writing PWM into a virtual sysfs folder (``--processes``: three processes, ``sats-sensor-hub``,
+``sats-camera`` and ``sats-controller``, as before issue 16). As on the real cars, only the
+leader's Tiva C sends GPS frames (the followers' hubs run ``gps_mode: off``, the leader's
+``on``), and its hub publishes a fix every 0.1 s (10 Hz, the original's every fifth frame).
+This process owns the world: it
 reads each car's PWM folder, integrates the vehicle dynamics (``dynamics.py``) and feeds the
 virtual boards with what the car's sensors see (``sensors.py``). It also runs the station's
 master node (and the web page), arms the cars, records a bag, writes the report and judges
@@ -62,7 +67,8 @@ from typing import IO, Any
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+import yaml  # type: ignore[import-untyped]
+from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
@@ -75,8 +81,10 @@ from sats_car_ros.controller_node import COMMAND_SUB_QOS, RECEIVED_QOS, RECEIVED
 from sats_car_ros.integrity import KEY_ENV, KEY_FILE_ENV, write_key_file
 from sats_car_ros.master_node import HEARTBEAT_PERIOD_S, MasterNode, start_in_thread
 from sats_car_ros.pwm import VirtualPwm
+from sats_car_ros.runtime import EXECUTOR_ENV, executor_kind, make_executor, spin
 from sats_pixy.virtual import PixyNoise, PlateProjector, PlateView, VirtualPixy
 from sats_sensor_hub.config import wire_values as to_wire
+from sats_sensor_hub.node import GPS_PERIOD_S as HUB_GPS_PERIOD_S
 from sats_sensor_hub.node import SIM_INSTANT_WAIT_S
 from sats_sensor_hub.virtual_board import VirtualTivaC
 from sats_sim.attacks import Attack, SensorFrame, Tamper, View, load_scenario
@@ -91,6 +99,9 @@ WORLD_RATE_HZ = 50.0  # the controllers' 50 Hz: one world step per control tick
 DT_NS = round(1e9 / WORLD_RATE_HZ)
 T0_NS = 1_000_000_000  # the world starts at 1 s: a zero stamp means "unstamped"
 TRUTH_EVERY = 5  # /sim/truth at 10 Hz
+# The leader's GPS fix: the hub publishes one every 0.1 s (sats_sensor_hub.node GPS_PERIOD_S),
+# from the first frame at T0 on, so at every fifth step; the followers' boards have no GPS.
+GPS_PERIOD_NS = round(HUB_GPS_PERIOD_S * 1e9)
 PROGRESS_PERIOD_S = 5.0  # simulated seconds
 REPORT_SETTLE_S = 10.0  # the start from rest, before the platoon reaches speed and spacing
 # Real seconds for every node to come up: plus STARTUP_PER_CAR_S per car (3 Python processes of
@@ -180,14 +191,15 @@ class Lockstep:
                 CarStatus, f"/{name}/status", self._status(name), STATUS_QOS_DEEP
             )
         self.node.create_subscription(MasterCommand, "/master", self._master, COMMAND_SUB_QOS)
-        self.executor = SingleThreadedExecutor()
+        # The events executor: a receipt costs a callback, not a rebuilt wait set.
+        self.executor = make_executor("events")
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, name="sil-lockstep", daemon=True)
         self.thread.start()
 
     def _spin(self) -> None:
         with contextlib.suppress(ExternalShutdownException):
-            self.executor.spin()
+            spin(self.executor, until=self.stop.is_set)
 
     def _receipt(self, car: str) -> Callable[[Any], None]:
         def on_receipt(msg: Any) -> None:
@@ -459,11 +471,14 @@ class World:
         """Send this step's frames; return what each car's controller will receive for them
         (sensor_data, gps, camera frames with blocks)."""
         sent: dict[str, tuple[int, ...]] = {}
+        # The leader's hub publishes a fix every 0.1 s of its frames' stamps, from T0 on
+        # (GPS_PERIOD_NS); the first step's fix (its frames may come twice) is not waited for.
+        gps_due = self.steps > 0 and (self.t_ns - T0_NS) % GPS_PERIOD_NS == 0
         for k, car in enumerate(self.cars):
             record = car.board.send(car.wire)
             frame = 1 if record is not None and record.intact else 0
             blocks = car.pixy.write_frame(car.views, end_with_idle=True) if k else []
-            sent[car.name] = (frame, frame, 1 if blocks else 0)
+            sent[car.name] = (frame, frame if car.leader and gps_due else 0, 1 if blocks else 0)
         return sent
 
     def integrate(self, dt: float) -> None:
@@ -649,9 +664,38 @@ def wire_values(r: Reading) -> dict[str, float]:
     return to_wire(car, wheel_scale=-1.0)
 
 
-def _spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+def _spawn(
+    args: list[str], log: Path, env: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
     handle: IO[bytes] = log.open("wb")
-    return subprocess.Popen(args, stdout=handle, stderr=subprocess.STDOUT, env=dict(os.environ))
+    return subprocess.Popen(
+        args, stdout=handle, stderr=subprocess.STDOUT, env=dict(os.environ if env is None else env)
+    )
+
+
+def _start_car(
+    name: str,
+    nodes: dict[str, dict[str, Any]],
+    logs: Path,
+    processes: bool,
+    env: dict[str, str],
+) -> list[subprocess.Popen[bytes]]:
+    """One car's nodes on simulated time: one ``sats-launch car`` process (its three nodes,
+    one executor), or with ``processes`` the three node executables."""
+    ns = ["--ros-args", "-r", f"__ns:=/{name}", *SIM_TIME_ARGS]
+    if not processes:
+        params = logs / f"{name}-nodes.yaml"
+        params.write_text(yaml.safe_dump(nodes, sort_keys=False), encoding="utf-8")
+        argv = ["sats-launch", "car", name, "--node-params", str(params),
+                "--ros-args", *SIM_TIME_ARGS]  # fmt: skip
+        return [_spawn(argv, logs / f"{name}.log", env)]
+    executables = {"sensor_hub": "sats-sensor-hub", "camera": "sats-camera",
+                   "controller": "sats-controller"}  # fmt: skip
+    procs = []
+    for node in ("sensor_hub", "camera", "controller"):
+        pargs = [a for k, v in nodes[node].items() for a in ("-p", f"{k}:={_ros_value(v)}")]
+        procs.append(_spawn([executables[node], *ns, *pargs], logs / f"{name}-{node}.log", env))
+    return procs
 
 
 def _stop_procs(procs: list[subprocess.Popen[bytes]], timeout_s: float = 10.0) -> None:
@@ -683,9 +727,14 @@ def sil_world(
     realtime: bool = False,
     on_status: Callable[[str, CarStatus], None] | None = None,
     insecure: bool = False,
+    processes: bool = False,
+    executor: str | None = None,
 ) -> Iterator[tuple[World, Station]]:
     """Build the world and its virtual hardware, start every car's nodes, the station's master
-    and the lockstep; stop all on exit."""
+    and the lockstep; stop all on exit.
+
+    ``processes``: each car as three node processes (else one ``sats-launch car`` process);
+    ``executor``: the cars' rclpy executor (``sats_car_ros.runtime``; default events)."""
     run_key(out, insecure)
     path = load_track()
     params = CarParams.default()
@@ -711,24 +760,13 @@ def sil_world(
             car.folder.mkdir(parents=True, exist_ok=True)
             car.pwm = VirtualPwm(car.folder / "pwm")
             # Frames on the world's steps (World.emit), on simulated time; no pacing thread.
-            car.board = VirtualTivaC(gps=True, rate_hz=0, seed=seed + k, clock=lambda: world.t)
+            car.board = VirtualTivaC(
+                gps=car.leader, rate_hz=0, seed=seed + k, clock=lambda: world.t
+            )
             car.board.start()
             car.pixy = VirtualPixy(PlateProjector(noise=PixyNoise(), seed=seed + 100 + k))
+        env = {**os.environ, EXECUTOR_ENV: executor_kind(executor)}
         for car in cars:
-            ns = ["--ros-args", "-r", f"__ns:=/{car.name}", *SIM_TIME_ARGS]
-            car.procs.append(
-                _spawn(
-                    ["sats-sensor-hub", *ns, "-p", f"port:={car.board.path}"],
-                    logs / f"{car.name}-sensor_hub.log",
-                )
-            )
-            car.procs.append(
-                _spawn(
-                    ["sats-camera", *ns, "-p", f"pixy.port:={car.pixy.port}", "-p",
-                     "bearing_model:=pinhole"],
-                    logs / f"{car.name}-camera.log",
-                )
-            )  # fmt: skip
             values: dict[str, Any] = {
                 "pwm_root": str(car.pwm.root),
                 **SIL_CONTROLLER_VALUES,
@@ -738,10 +776,13 @@ def sil_world(
                 values.update({"gps_mode": True, "path_file": track_file, "lookahead": 8.0})
             else:
                 values.update(FOLLOWER_VALUES)
-            pargs = [a for k, v in values.items() for a in ("-p", f"{k}:={_ros_value(v)}")]
-            car.procs.append(
-                _spawn(["sats-controller", *ns, *pargs], logs / f"{car.name}-controller.log")
-            )
+            nodes = {
+                # As the real cars' files have it (launch_scripts/config: bb5 'on', bb1 'off').
+                "sensor_hub": {"port": car.board.path, "gps_mode": "on" if car.leader else "off"},
+                "camera": {"pixy.port": car.pixy.port, "bearing_model": "pinhole"},
+                "controller": values,
+            }
+            car.procs.extend(_start_car(car.name, nodes, logs, processes, env))
         station = Station(world)
         world.start(sync)
         yield world, station
@@ -975,6 +1016,8 @@ def main_job(args: argparse.Namespace) -> int:
         realtime=realtime,
         on_status=judge.on_status,
         insecure=bool(getattr(args, "insecure", False)),
+        processes=bool(getattr(args, "processes", False)),
+        executor=getattr(args, "executor", None) or None,
     ) as (world, station):
         sync = world.sync
         assert sync is not None
@@ -1048,6 +1091,10 @@ def main_job(args: argparse.Namespace) -> int:
         "sim_time_s": round(end_s - world.released_ns * 1e-9, 2) if world.released_ns else 0.0,
         "wall_time_s": round(wall_driving, 2) if wall_driving else None,
         "wall_time_total_s": round(time.monotonic() - wall_start, 1),
+        "car_layout": (
+            f"{'three processes' if getattr(args, 'processes', False) else 'one process'} per "
+            f"car, {executor_kind(getattr(args, 'executor', None) or None)} executor"
+        ),
     }
     verdict = judge.verdict(world, sync.problems)
     rclpy.try_shutdown()

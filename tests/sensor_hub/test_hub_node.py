@@ -3,6 +3,7 @@ real DDS: values published equal values sent, unplug and replug, and no stale da
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import signal
@@ -185,7 +186,11 @@ def test_published_values_equal_the_values_sent(
     assert len(distances) == len(set(distances))
 
     if gps_board:
-        assert len(listener.gps) >= 30
+        # A fix every 0.1 s (gps_period_s, the original's every 5th frame), not every frame.
+        assert len(listener.gps) >= 10
+        gps_stamps = [stamp_s(m) for _, m in listener.gps]
+        assert min(b - a for a, b in itertools.pairwise(gps_stamps)) >= 0.09
+        assert len(listener.gps) <= len(listener.sensor) / 4
         by_lat = {s.values[14]: s for s in sent.values()}  # gps_values(k): lat unique per k
         stamps = {m.front.distance: stamp_s(m) for _, m in listener.sensor}
         for _, msg in listener.gps:
