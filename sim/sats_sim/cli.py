@@ -177,7 +177,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--executor",
         choices=("events", "single"),
-        help="the cars' rclpy executor (default events; single: SingleThreadedExecutor)",
+        help="the cars' rclpy executor (default single, SingleThreadedExecutor: its lower "
+        "latency per event runs the lockstep twice as fast; events: rclpy's EventsExecutor, "
+        "as on a car)",
     )
     run.set_defaults(func=cmd_run)
 

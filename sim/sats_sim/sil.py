@@ -673,6 +673,19 @@ def _spawn(
     )
 
 
+# The cars' executor in the SIL: SingleThreadedExecutor, not the car's EventsExecutor. In the
+# lockstep every step waits for a round trip through every car, so what counts is the latency
+# of one event, not the CPU of many: measured for 2 cars, 30 s (load 2), the EventsExecutor
+# gave a real-time factor of 0.40, SingleThreadedExecutor 0.74 (three processes: 0.79). The
+# figures are the same with either (tests/sim/test_sil_layout.py). --executor events: as a car.
+SIL_EXECUTOR = "single"
+
+
+def sil_executor(executor: str | None = None) -> str:
+    """``executor``, else ``$SATS_EXECUTOR``, else ``SIL_EXECUTOR`` (validated)."""
+    return executor_kind(executor or os.environ.get(EXECUTOR_ENV) or SIL_EXECUTOR)
+
+
 def _start_car(
     name: str,
     nodes: dict[str, dict[str, Any]],
@@ -765,7 +778,7 @@ def sil_world(
             )
             car.board.start()
             car.pixy = VirtualPixy(PlateProjector(noise=PixyNoise(), seed=seed + 100 + k))
-        env = {**os.environ, EXECUTOR_ENV: executor_kind(executor)}
+        env = {**os.environ, EXECUTOR_ENV: sil_executor(executor)}
         for car in cars:
             values: dict[str, Any] = {
                 "pwm_root": str(car.pwm.root),
@@ -1093,7 +1106,7 @@ def main_job(args: argparse.Namespace) -> int:
         "wall_time_total_s": round(time.monotonic() - wall_start, 1),
         "car_layout": (
             f"{'three processes' if getattr(args, 'processes', False) else 'one process'} per "
-            f"car, {executor_kind(getattr(args, 'executor', None) or None)} executor"
+            f"car, {sil_executor(getattr(args, 'executor', None) or None)} executor"
         ),
     }
     verdict = judge.verdict(world, sync.problems)

@@ -1,7 +1,8 @@
-"""The SIL's cars in one process each (the default, as ``sats-launch car`` runs them) and as
-three processes with SingleThreadedExecutor (``--processes --executor single``, the layout of
-before): the lockstep makes the run independent of how the nodes are hosted, so both give the
-same figures; and the leader's Tiva C sends its GPS at 10 Hz, the followers' none.
+"""The SIL's cars in one process each (the default, as ``sats-launch car`` runs them, on
+SingleThreadedExecutor), on the car's EventsExecutor (``--executor events``) and as three
+processes (``--processes --executor single``, the layout of before): the lockstep makes the
+run independent of how the nodes are hosted, so all give the same figures; and the leader's
+Tiva C sends its GPS at 10 Hz, the followers' none.
 """
 
 from __future__ import annotations
@@ -41,12 +42,24 @@ def one_process(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
 def test_each_car_is_one_process_by_default(one_process: tuple[dict, Path]) -> None:
     summary, out = one_process
     assert summary["ok"] is True, summary["problems"]
-    assert summary["car_layout"] == "one process per car, events executor"
+    assert summary["car_layout"] == "one process per car, single executor"
     logs = sorted(p.name for p in (out / "logs").glob("bb*.log"))
     assert logs == ["bb1.log", "bb2.log"], logs
     text = (out / "logs" / "bb2.log").read_text()
     assert "running sensor_hub, camera, controller in one process" in text
-    assert "EventsExecutor" in text
+    assert "one SingleThreadedExecutor" in text
+
+
+def test_the_events_executor_gives_the_same_figures(
+    one_process: tuple[dict, Path], tmp_path: Path
+) -> None:
+    summary, _ = one_process
+    events = run_sil(tmp_path / "events", "--executor", "events")
+    assert events["ok"] is True, events["problems"]
+    assert events["car_layout"] == "one process per car, events executor"
+    assert "one EventsExecutor" in (tmp_path / "events" / "logs" / "bb2.log").read_text()
+    for key in FIGURES:
+        assert events[key] == pytest.approx(summary[key], abs=1e-6), key
 
 
 def test_three_processes_give_the_same_figures(
