@@ -2,6 +2,7 @@
 
     source env.sh && python bench/bench_car_cpu.py [--seconds 30] [--warmup 8] [--reps 1]
                                                    [--roles follower,leader] [--json]
+                                                   [--baseline REV]
 
 A car's three nodes (sensor hub, camera, controller) on virtual hardware that lives in this
 process, at the car's nominal rates: the Tiva C sends 50 frames a second (the leader's GPS
@@ -18,9 +19,14 @@ both layouts, one after the other in the same run (``--reps`` times, interleaved
   issue 16; the launcher process is idle and not counted);
 - ``now``: ``sats-launch car NAME``, the default: one process, one EventsExecutor.
 
-Both run today's node code (the camera's reader thread publishes itself now; before, it woke
-the executor through a guard condition for every frame, which cost more again), so the ratio
-is that of the layout and the executor alone.
+- ``baseline`` (with ``--baseline REV``): REV's own three node processes (``git archive``),
+  each spun by its own ``main`` as that tree did, with this workspace's messages: for
+  ``--baseline 2c521b9``, the tree issue 16 measured (GPS fixes at 50 Hz, the camera's reader
+  waking the executor through a guard condition, pyserial reads).
+
+``before`` and ``now`` run today's node code (the camera's reader thread publishes itself
+now; before, it woke the executor through a guard condition for every frame, which cost more
+again), so their ratio is that of the layout and the executor alone.
 
 Figures over ``--seconds`` after ``--warmup``: CPU-s per s of the car's node processes
 (utime + stime from ``/proc``, every thread; 1.0 = one core of this machine), resident and
@@ -29,8 +35,9 @@ consecutive ``controller_command`` stamps, which the tick takes when it runs) p5
 missed ticks (the controller's own count in ``status``, and the stamps' gaps). The load
 average (``os.getloadavg``) before and after each run is printed with it.
 
-Goal (issue 16): the follower's nodes <= 0.12 CPU-s per s now, >= 4x less than before, the
-leader of the same order. Exit 1 if the follower misses either.
+Goal (issue 16): the follower's nodes <= 0.12 CPU-s per s now, >= 4x less than the car of
+the issue (``baseline``, or ``before`` without ``--baseline``), the leader of the same order.
+Exit 1 if the follower misses either.
 """
 
 from __future__ import annotations
@@ -67,8 +74,12 @@ GOAL_CPU_S_PER_S = 0.12
 GOAL_RATIO = 4.0
 PERIOD_S = 0.02
 LAYOUTS = {
+    "baseline": {"processes": True, "executor": "single",
+                 "label": "3 processes, SingleThreadedExecutor, the --baseline tree's nodes"},
     "before": {"processes": True, "executor": "single",
                "label": "3 processes, SingleThreadedExecutor"},
+    "sil": {"processes": False, "executor": "single",
+            "label": "1 process, SingleThreadedExecutor (the SIL's)"},
     "now": {"processes": False, "executor": "events", "label": "1 process, EventsExecutor"},
 }  # fmt: skip
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -267,30 +278,81 @@ def nbody_seconds(steps: int = NBODY_STEPS) -> float:
     return time.process_time() - started
 
 
+# The node entry points (every tree since the sensor hub, the camera and the controller became
+# three console scripts has them).
+NODE_MAINS = {
+    "sensor_hub": "sats_sensor_hub.node",
+    "camera": "sats_pixy.node",
+    "controller": "sats_car_ros.controller_node",
+}
+# Where each of those modules' package lives in a source tree.
+NODE_PACKAGES = ("sats_sensor_hub", "sats_pixy", "sats_car_ros")
+
+
+def baseline_tree(rev: str, folder: Path) -> Path:
+    """The source of revision ``rev`` of this repository, unpacked into ``folder``."""
+    root = Path(__file__).resolve().parents[1]
+    tree = folder / f"baseline-{rev}"
+    tree.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", rev],
+                             check=True, capture_output=True).stdout  # fmt: skip
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    return tree
+
+
+def baseline_processes(
+    tree: Path, name: str, params: dict[str, dict[str, Any]], log: Any
+) -> list[subprocess.Popen[bytes]]:
+    """The three nodes of ``tree`` as three processes, each on its own rclpy spin as that tree
+    ran them (its ``main``), with this workspace's messages (a field added since is left at
+    its default by the old code)."""
+    env = dict(os.environ)
+    env.pop("SATS_EXECUTOR", None)
+    paths = [str(tree / pkg) for pkg in NODE_PACKAGES]
+    env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")])
+    procs = []
+    for node, module in NODE_MAINS.items():
+        argv = [sys.executable, "-c", f"import sys; from {module} import main; sys.exit(main())",
+                "--ros-args", "-r", f"__ns:=/{name}"]  # fmt: skip
+        for key, value in params[node].items():
+            argv += ["-p", f"{key}:={value if not isinstance(value, bool) else str(value).lower()}"]
+        procs.append(
+            subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=tree)
+        )
+    return procs
+
+
 def one_run(station: Station, role: str, layout: str, args: argparse.Namespace) -> dict[str, Any]:
     leader = role == "leader"
-    name = f"bcpu{os.getpid() % 1000}{role[0]}{'b' if layout == 'before' else 'n'}"
+    name = f"bcpu{os.getpid() % 1000}{role[0]}{layout[:2]}"
     folder = Path(tempfile.mkdtemp(prefix=f"bench-car-cpu-{name}-"))
     hardware = Hardware(folder, leader)
     params = folder / "nodes.yaml"
     params.write_text(yaml.safe_dump(hardware.node_params(leader)), encoding="utf-8")
     spec = LAYOUTS[layout]
-    argv = ["sats-launch", "car", name, "--node-params", str(params),
-            "--executor", str(spec["executor"])]  # fmt: skip
-    if spec["processes"]:
-        argv.append("--processes")
     station.attach(name, leader)
     load_before = os.getloadavg()
     log = (folder / "car.log").open("wb")
-    proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
+    if layout == "baseline":
+        procs = baseline_processes(args.baseline_tree, name, hardware.node_params(leader), log)
+    else:
+        argv = ["sats-launch", "car", name, "--node-params", str(params),
+                "--executor", str(spec["executor"])]  # fmt: skip
+        if spec["processes"]:
+            argv.append("--processes")
+        procs = [subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)]
+    proc = procs[0]
     try:
         deadline = time.monotonic() + 90.0
         while station.snapshot()[0] < 50:
-            if time.monotonic() > deadline or proc.poll() is not None:
+            if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
                 raise RuntimeError(f"{role}/{layout}: no controller_command; see {folder}/car.log")
             time.sleep(0.1)
         time.sleep(args.warmup)
-        pids = children_of(proc.pid) if spec["processes"] else [proc.pid]
+        if layout == "baseline":
+            pids = [p.pid for p in procs]
+        else:
+            pids = children_of(proc.pid) if spec["processes"] else [proc.pid]
         if spec["processes"] and len(pids) != 3:
             raise RuntimeError(f"{role}/{layout}: {len(pids)} node processes, not 3")
         n0, missed0 = station.snapshot()
@@ -302,7 +364,7 @@ def one_run(station: Station, role: str, layout: str, args: argparse.Namespace) 
         n1, missed1 = station.snapshot()
         rss = sum(kib_of(p, "status", "VmRSS") for p in pids) / 1024
         pss = sum(kib_of(p, "smaps_rollup", "Pss") for p in pids) / 1024
-        if proc.poll() is not None:
+        if any(p.poll() is not None for p in procs):
             raise RuntimeError(f"{role}/{layout}: the car stopped; see {folder}/car.log")
         with station.lock:
             stamps = station.stamps[n0:n1]
@@ -322,12 +384,14 @@ def one_run(station: Station, role: str, layout: str, args: argparse.Namespace) 
         }
         return row
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
         log.close()
         hardware.close()
 
@@ -338,6 +402,16 @@ def main() -> int:
     parser.add_argument("--warmup", type=float, default=8.0, help="s after the first ticks")
     parser.add_argument("--reps", type=int, default=1, help="runs of each layout, interleaved")
     parser.add_argument("--roles", default="follower,leader")
+    parser.add_argument(
+        "--only", default="", help="only these layouts (comma separated: for profiling; no ratio)"
+    )
+    parser.add_argument(
+        "--baseline",
+        metavar="REV",
+        default="",
+        help="also run REV's three node processes (git archive of this repository), e.g. "
+        "2c521b9, the tree issue 16 measured",
+    )
     parser.add_argument("--json", action="store_true", help="only the summary, as JSON")
     parser.add_argument(
         "--bbb",
@@ -351,6 +425,17 @@ def main() -> int:
         parser.error("--roles: follower and/or leader")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randrange(100, 200)))
+    layouts = tuple(k for k in LAYOUTS if k != "baseline" or args.baseline)
+    if args.only:
+        layouts = tuple(k for k in layouts if k in args.only.split(","))
+    scratch = tempfile.TemporaryDirectory(prefix="bench-car-cpu-")
+    if args.baseline:
+        try:
+            args.baseline_tree = baseline_tree(args.baseline, Path(scratch.name))
+        except subprocess.CalledProcessError as err:
+            print(f"bench_car_cpu: --baseline {args.baseline}: {err.stderr.decode().strip()}",
+                  file=sys.stderr)  # fmt: skip
+            return 1
     rclpy.init()
     node = rclpy.create_node("bench_car_cpu_station")
     station = Station(node)
@@ -366,7 +451,7 @@ def main() -> int:
     try:
         for role in roles:
             for _ in range(args.reps):
-                for layout in ("before", "now"):
+                for layout in layouts:
                     rows.append(one_run(station, role, layout, args))
                     if not args.json:
                         print(json.dumps(rows[-1]), flush=True)
@@ -390,15 +475,20 @@ def main() -> int:
         keys = ("cpu_s_per_s", "rss_mb", "pss_mb", "period_err_p99_ms", "period_err_max_ms",
                 "missed_ticks", "missed_from_stamps")  # fmt: skip
         summary[role] = {
-            layout: {key: med(role, layout, key) for key in keys} for layout in ("before", "now")
+            layout: {key: med(role, layout, key) for key in keys} for layout in layouts
         }
-        summary[role]["ratio"] = round(before / now, 2) if now > 0 else None
+        summary[role]["ratio"] = round(before / now, 2) if before > 0 and now > 0 else None
+        if "baseline" in layouts:
+            base = med(role, "baseline", "cpu_s_per_s")
+            summary[role]["ratio_baseline"] = round(base / now, 2) if base > 0 and now > 0 else None
     f = summary.get("follower")
     goal = None
-    if f is not None:
-        goal = bool(f["now"]["cpu_s_per_s"] <= GOAL_CPU_S_PER_S and (f["ratio"] or 0) >= GOAL_RATIO)
+    if f is not None and "now" in layouts and ({"baseline", "before"} & set(layouts)):
+        # The issue's "4x less than today": against the tree it measured when one is given.
+        against = "ratio_baseline" if "baseline" in layouts else "ratio"
+        goal = bool(f["now"]["cpu_s_per_s"] <= GOAL_CPU_S_PER_S and (f[against] or 0) >= GOAL_RATIO)
         summary["goal"] = {"cpu_s_per_s_max": GOAL_CPU_S_PER_S, "ratio_min": GOAL_RATIO,
-                           "met": goal}  # fmt: skip
+                           "against": args.baseline or "before", "met": goal}  # fmt: skip
     summary["load_end"] = [round(v, 2) for v in os.getloadavg()]
     if args.bbb:
         here = nbody_seconds()
@@ -426,21 +516,27 @@ def main() -> int:
               "max ms | missed ticks |")  # fmt: skip
         print("|---|---|---|---|---|---|---|---|")
         for role in roles:
-            for layout in ("before", "now"):
+            for layout in layouts:
                 r = summary[role][layout]
                 print(f"| {role} | {LAYOUTS[layout]['label']} | {r['cpu_s_per_s']:.3f} | "
                       f"{r['rss_mb']:.1f} | {r['pss_mb']:.1f} | {r['period_err_p99_ms']:.2f} | "
                       f"{r['period_err_max_ms']:.2f} | {r['missed_ticks']} |")  # fmt: skip
-            print(f"| {role} | before / now | {summary[role]['ratio']}x | | | | | |")
+            if summary[role]["ratio"] is not None:
+                print(f"| {role} | before / now | {summary[role]['ratio']}x | | | | | |")
+            if summary[role].get("ratio_baseline") is not None:
+                print(f"| {role} | {args.baseline} / now | {summary[role]['ratio_baseline']}x "
+                      "| | | | | |")  # fmt: skip
         print()
     print(json.dumps(summary), flush=True)
     if goal is False:
         print(
             f"bench_car_cpu: goal NOT met: the follower needs <= {GOAL_CPU_S_PER_S} CPU-s/s "
-            f"and >= {GOAL_RATIO}x less than before",
+            f"and >= {GOAL_RATIO}x less than {args.baseline or 'before'}",
             file=sys.stderr,
         )
         return 1
+    if goal is None:
+        print("bench_car_cpu: goal not judged (needs the follower, now, and before or --baseline)")
     return 0
 
 

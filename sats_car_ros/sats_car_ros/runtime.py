@@ -84,10 +84,10 @@ def spin(
     rclpy's) has shut down; returns when the executor is shut down and ``until()`` holds
     (for an executor spun in a thread of its own, which its owner shuts down). With ``stop``
     (a ``sats_car_ros.stop_request.StopRequest``), a signal ends it with ``KeyboardInterrupt``
-    between two slices of ``stop_request.POLL_S``, never inside a callback.
+    after the callback it came in (or within ``stop_request.POLL_S`` when none runs), never
+    inside a callback.
     """
     import rclpy  # noqa: PLC0415
-    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
     from rclpy.task import Future  # noqa: PLC0415
 
     from sats_car_ros.stop_request import POLL_S  # noqa: PLC0415
@@ -99,6 +99,30 @@ def spin(
         return
     slice_s = POLL_S if stop is not None else SPIN_SLICE_S
     never = Future()
+    if stop is not None and events:
+        # The handler completes the slice's future, which stops the events queue after the
+        # callback it interrupted: the spin ends there, as the wait-set executor's does. The
+        # slices still bound the wait when no callback runs (Python's handler only runs when
+        # the main thread is back in Python).
+        stop.on_request = lambda: None if never.done() else never.set_result(True)
+    try:
+        _spin_slices(executor, context, never, events, slice_s, until, stop)
+    finally:
+        if stop is not None:
+            stop.on_request = None
+
+
+def _spin_slices(
+    executor: Any,
+    context: Any,
+    never: Any,
+    events: bool,
+    slice_s: float,
+    until: Callable[[], bool] | None,
+    stop: Any,
+) -> None:
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+
     while context.ok():
         if stop is not None:
             stop.check()

@@ -11,7 +11,7 @@ and ``spin`` raises it between two ``spin_once`` calls, where nothing is half do
 from __future__ import annotations
 
 import signal
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any
 
@@ -23,9 +23,13 @@ class StopRequest:
 
     def __init__(self) -> None:
         self.requested = False
+        # Set by a spin that can end at once on a request (the events executor's), else None.
+        self.on_request: Callable[[], None] | None = None
 
     def __call__(self, signum: int, frame: FrameType | None) -> None:
         self.requested = True
+        if self.on_request is not None:
+            self.on_request()
 
     def check(self) -> None:
         if self.requested:

@@ -99,3 +99,79 @@ def test_the_station_spin_survives_a_failing_callback(ros_context: Any) -> None:
         thread.join(timeout=5.0)
         node.destroy_node()
     assert not thread.is_alive()
+
+
+@pytest.mark.parametrize("kind", ["events", "single"])
+def test_the_car_runtime_ends_after_the_callback_a_signal_came_in(
+    ros_context: Any, kind: str
+) -> None:
+    """``runtime.spin`` with a stop request, on either executor: as the wait-set spin above."""
+    import rclpy
+
+    from sats_car_ros.runtime import make_executor, spin
+    from sats_car_ros.stop_request import StopRequest
+
+    node = rclpy.create_node(f"stop_request_probe_{kind}", context=ros_context)
+    executor = make_executor(kind, context=ros_context)
+    executor.add_node(node)
+    steps: list[str] = []
+
+    def callback() -> None:
+        steps.append("before")
+        os.kill(os.getpid(), signal.SIGINT)
+        steps.extend(str(i) for i in range(1000))
+        steps.append("after")
+
+    previous = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+    stop = StopRequest().install()
+    node.create_timer(0.005, callback)  # twenty calls in one of the spin's 0.1 s slices
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            spin(executor, ros_context, stop=stop)
+    finally:
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
+        executor.shutdown()
+        node.destroy_node()
+    assert steps[0] == "before" and steps[-1] == "after" and len(steps) == 1002
+    assert stop.on_request is None  # the spin took its hook back
+
+
+@pytest.mark.parametrize("kind", ["events", "single"])
+def test_the_car_runtime_ends_on_a_signal_with_no_callback_to_run(
+    ros_context: Any, kind: str
+) -> None:
+    """An idle node: Python's handler runs only when the main thread is back in Python, so the
+    spin's slices are what bound the wait."""
+    import threading
+    import time
+
+    import rclpy
+
+    from sats_car_ros.runtime import make_executor, spin
+    from sats_car_ros.stop_request import StopRequest
+
+    node = rclpy.create_node(f"stop_request_idle_{kind}", context=ros_context)
+    executor = make_executor(kind, context=ros_context)
+    executor.add_node(node)
+    previous = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+    stop = StopRequest().install()
+    sent: list[float] = []
+
+    def send() -> None:
+        time.sleep(0.5)
+        sent.append(time.monotonic())
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=send, daemon=True).start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            spin(executor, ros_context, stop=stop)
+        ended = time.monotonic()
+    finally:
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
+        executor.shutdown()
+        node.destroy_node()
+    assert sent and stop.requested
+    assert ended - sent[0] < 5.0  # a slice is 0.1 s; generous for a loaded machine
