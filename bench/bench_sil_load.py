@@ -4,7 +4,7 @@
                                                     [--burners 2] [--duration S] [--out DIR]
 
 For each ``--cars`` count it runs ``sats-sim run --cars N --no-web`` (one lap at 2 m/s by
-default, every car's three real node processes, the world in lockstep with them) and prints
+default, every car's three real nodes in one process, the world in lockstep with them) and prints
 what the run's own summary says: ok, alarms, the leader's path error, the followers' distance
 range, the real-time factor reached and the wall time, with the load average before and
 after (the machine is shared: the factors depend on it, the figures must not). Then the
