@@ -68,6 +68,19 @@ def make_executor(kind: str | None = None, context: Any = None) -> Any:
     return EventsExecutor(context=context)
 
 
+def node_executor(prog: str) -> Any | None:
+    """A node process's executor (``make_executor()``), or None after saying why on stderr
+    (a ``$SATS_EXECUTOR`` it does not know) and shutting rclpy down: the caller exits 2."""
+    try:
+        return make_executor()
+    except ValueError as err:
+        import rclpy  # noqa: PLC0415
+
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return None
+
+
 def is_events(executor: Any) -> bool:
     return type(executor).__name__ == "EventsExecutor"
 

@@ -50,7 +50,7 @@ from sats_car_msgs.msg import Block as BlockMsg
 from sats_car_msgs.msg import BlockInfo
 from sats_car_ros import stop_request
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
-from sats_car_ros.runtime import make_executor, spin
+from sats_car_ros.runtime import node_executor, spin
 
 from .config import PARAMETERS, CameraConfig, ConfigError, ParameterSpec, load_config
 from .estimators import FrameEstimate, FrameEstimator
@@ -339,12 +339,9 @@ def main(args: list[str] | None = None) -> int:
     stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
     node: CameraNode | None = None
     executor: Any = None
-    try:
-        # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
-        executor = make_executor()
-    except ValueError as exc:
-        print(f"sats-camera: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
+    # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
+    executor = node_executor("sats-camera")
+    if executor is None:
         return 2
     try:
         try:

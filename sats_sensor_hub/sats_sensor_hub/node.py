@@ -51,7 +51,7 @@ from rclpy.time import Time
 from sats_car_msgs.msg import GpsData, SensorData
 from sats_car_ros import stop_request
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
-from sats_car_ros.runtime import make_executor, spin
+from sats_car_ros.runtime import node_executor, spin
 from sats_sensor_hub.config import (
     MAX_AGE_RANGE_S,
     PERFORMANCE_CAR_RANGE,
@@ -415,12 +415,9 @@ def main(args: list[str] | None = None) -> int:
     stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
     node: SensorHubNode | None = None
     executor: Any = None
-    try:
-        # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
-        executor = make_executor()
-    except ValueError as exc:
-        print(f"sats-sensor-hub: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
+    # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
+    executor = node_executor("sats-sensor-hub")
+    if executor is None:
         return 2
     try:
         node = SensorHubNode()

@@ -248,3 +248,14 @@ def test_events_executor_serves_parameter_services(ros_context: Any) -> None:
         executor.shutdown()
         node.destroy_node()
         client_node.destroy_node()
+
+
+@pytest.mark.parametrize("prog", ["sats-sensor-hub", "sats-camera", "sats-controller"])
+def test_a_node_refuses_an_unknown_executor_with_exit_2(prog: str) -> None:
+    import os
+    import subprocess
+
+    env = {**os.environ, EXECUTOR_ENV: "multi"}
+    proc = subprocess.run([prog], env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])
+    assert f"{prog}: error: SATS_EXECUTOR='multi'" in proc.stderr, proc.stderr[-2000:]

@@ -16,7 +16,6 @@ same figures, only at a lower real-time factor.
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -24,25 +23,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers.sil import run_sil
 from sats_sim.fast import Scenario, run_fast
 
 pytestmark = pytest.mark.dds
 
 
 FIGURES = ("leader_path_error_max_m", "follower_distance_min_m", "follower_distance_max_m")
-
-
-def run_sil(out: Path, prefix: tuple[str, ...] = ()) -> dict:
-    proc = subprocess.run(
-        [*prefix, "sats-sim", "run", "--cars", "2", "--duration", "30", "--no-web",
-         "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )  # fmt: skip
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    assert proc.returncode == 0 and lines, f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return json.loads(lines[-1])
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,11 @@ Tiva C sends its GPS at 10 Hz, the followers' none.
 from __future__ import annotations
 
 import itertools
-import json
-import subprocess
 from pathlib import Path
 
 import pytest
+
+from helpers.sil import run_sil as run_sil_for
 
 pytestmark = pytest.mark.dds
 
@@ -21,16 +21,7 @@ DURATION_S = 20.0
 
 
 def run_sil(out: Path, *extra: str) -> dict:
-    proc = subprocess.run(
-        ["sats-sim", "run", "--cars", "2", "--duration", str(DURATION_S), "--no-web",
-         "--out", str(out), *extra],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )  # fmt: skip
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    assert proc.returncode == 0 and lines, f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return json.loads(lines[-1])
+    return run_sil_for(out, *extra, duration_s=DURATION_S)
 
 
 @pytest.fixture(scope="module")
