@@ -249,7 +249,17 @@ class Fleet:
 
     def drive_and_arm(self) -> None:
         """Every car gets a drive command and is armed (the way a script would, over /ws)."""
-        _, pushed = self.ws([{"op": "push", "token": TOKEN, "config": DRIVE, "cars": "all"}])
+        push = {"op": "push", "token": TOKEN, "config": DRIVE, "cars": "all"}
+        _, pushed = self.ws([push])
+        # A flood before (test_web_estop's) may have left the station refusing every token for
+        # a while (its wrong ones: the station-wide back-off, up to 60 s): wait it out, as an
+        # operator would, then push.
+        deadline = time.monotonic() + 70.0
+        while "too many wrong tokens" in str(pushed.get("error", "")):
+            assert time.monotonic() < deadline, pushed
+            time.sleep(1.0)
+            _, pushed = self.ws([push])
+        assert "results" in pushed, pushed  # a refused push: its reason
         assert {c: r["result"] for c, r in pushed["results"].items()} == dict.fromkeys(
             CARS, "applied"
         ), pushed
