@@ -427,6 +427,10 @@ class FrameEstimator:
         self._pinhole = settings.bearing_model == "pinhole"
         self._cx, self._fx = settings.camera.cx, settings.camera.fx
         self._plate_aspect = settings.plate_width_m / settings.plate_height_m
+        self._targets: dict[
+            tuple[Block, tuple[float, float] | None],
+            tuple[float, float, float, tuple[float, float] | None],
+        ] = {}
 
     def bearing(self, block: Block) -> float:
         if self._pinhole:
@@ -455,9 +459,35 @@ class FrameEstimator:
     def estimate_target(self, blocks: Sequence[Block]) -> tuple[float, float, float]:
         """:meth:`estimate`'s ``(theta, distance, confidence)`` (NaN, NaN, 0 without a
         target), the same step of the tracking state, without the :class:`FrameEstimate`
-        (fast mode needs no more, at 50 Hz per car)."""
-        _, _, theta, rho, confidence = self._estimate(blocks)
+        (fast mode needs no more, at 50 Hz per car).
+
+        A frame of one block is looked up: its estimate is a function of the block and the
+        previous target alone (with the settings), and the Pixy's integer blocks recur, frame
+        after frame and car after car (fast mode: some four frames in five)."""
+        if len(blocks) != 1:
+            _, _, theta, rho, confidence = self._estimate(blocks)
+            return theta, rho, confidence
+        key = (blocks[0], self._previous)
+        done = self._targets.get(key)
+        if done is None:
+            _, index, theta, rho, confidence = self._estimate(blocks)
+            if len(self._targets) >= 4096:
+                self._targets.clear()
+            self._targets[key] = (theta, rho, confidence, self._previous if index >= 0 else None)
+            return theta, rho, confidence
+        theta, rho, confidence, previous = done
+        if previous is None:
+            self._lost()
+        else:
+            self._previous = previous
+            self._frames_since_target = 0
         return theta, rho, confidence
+
+    def _lost(self) -> None:
+        # A frame without a target: the previous one is forgotten after memory_frames.
+        self._frames_since_target += 1
+        if self._frames_since_target > self._settings.memory_frames:
+            self._previous = None
 
     def _estimate(
         self, blocks: Sequence[Block]
@@ -470,9 +500,7 @@ class FrameEstimator:
             blocks, thetas, self._plate_aspect, s.plate_signature, self._previous
         )
         if index < 0:
-            self._frames_since_target += 1
-            if self._frames_since_target > s.memory_frames:
-                self._previous = None
+            self._lost()
             return thetas, -1, math.nan, math.nan, 0.0
         target = blocks[index]
         theta = thetas[index]

@@ -200,6 +200,45 @@ def _corners_uv(
     return us, vs
 
 
+def _level_box(
+    r: float,
+    bearing_deg: float,
+    relative_heading_deg: float,
+    intrinsics: tuple[float, float, float, float],
+    plate: Plate,
+) -> tuple[float, float, float, float] | None:
+    """(left, right, top, bottom) of :func:`_corners_uv`'s points for a plate level with the
+    camera (no height offset, no roll: fast mode's plates), or ``None`` as it says.
+
+    The same bits with a third of the arithmetic. With ``roll = 0`` and ``height = 0`` every
+    term that :func:`_corners_uv` multiplies by ``sin(roll)`` or by the zero height is a
+    signed zero, which adds nothing to a non-zero coordinate (and a zero coordinate gives the
+    principal point either way): the corners' depths are ``cz`` and ``cz ∓ hw·sin ψ``, each
+    twice (top and bottom), their x likewise, and their y exactly ``∓hh``. So the top edge is
+    ``py − fy·hh/z`` of the nearest depth and the bottom ``py + fy·hh/z`` of it, rounding
+    being monotonic (``tests/pixy/test_pixy_level_projection_golden.py``).
+    """
+    if r <= 0.0:
+        return None
+    theta = math.radians(bearing_deg)
+    psi = math.radians(relative_heading_deg)
+    s_t, c_t = math.sin(theta), math.cos(theta)
+    s_psi, c_psi = math.sin(psi), math.cos(psi)
+    if not s_t * s_psi + c_t * c_psi > 0.0:
+        return None
+    hw = plate.width_m / 2.0
+    cx, cz = r * s_t, r * c_t
+    ax, az = hw * c_psi, hw * -s_psi
+    z_l, z_r = cz - az, cz + az
+    near = min(z_l, cz, z_r)
+    if near < 0.01:
+        return None
+    fx, fy, px, py = intrinsics
+    u_l, u_m, u_r = px + fx * (cx - ax) / z_l, px + fx * cx / cz, px + fx * (cx + ax) / z_r
+    q = fy * (plate.height_m / 2.0) / near
+    return min(u_l, u_m, u_r), max(u_l, u_m, u_r), py - q, py + q
+
+
 def project_plate(
     view: PlateView, camera: PinholeCamera = PIXY_CAMERA, plate: Plate = THESIS_PLATE
 ) -> Array | None:
@@ -295,14 +334,20 @@ class PlateProjector:
         cached = self._intrinsics_of
         if cached is None or cached[0] is not camera:
             cached = self._intrinsics_of = (camera, _intrinsics(camera))
-        uv = _corners_uv(
-            range_m, bearing_deg, relative_heading_deg, height_offset_m, roll_deg, cached[1],
-            self.plate,
-        )  # fmt: skip
-        if uv is None:
-            return None
-        us, vs = uv
-        left, right, top, bottom = min(us), max(us), min(vs), max(vs)
+        if height_offset_m == 0.0 and roll_deg == 0.0:
+            box = _level_box(range_m, bearing_deg, relative_heading_deg, cached[1], self.plate)
+            if box is None:
+                return None
+            left, right, top, bottom = box
+        else:
+            uv = _corners_uv(
+                range_m, bearing_deg, relative_heading_deg, height_offset_m, roll_deg,
+                cached[1], self.plate,
+            )  # fmt: skip
+            if uv is None:
+                return None
+            us, vs = uv
+            left, right, top, bottom = min(us), max(us), min(vs), max(vs)
         noise = self.noise
         sigma = noise.edge_sigma_px
         if sigma > 0.0:

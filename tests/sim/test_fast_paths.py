@@ -100,3 +100,31 @@ def test_estimate_target_is_the_estimates_target(settings: EstimatorSettings) ->
         assert distance == e.distance or (math.isnan(distance) and math.isnan(e.distance))
         found += e.target_found
     assert 300 < found < 1400  # frames with and without a target
+
+
+def test_one_block_frames_looked_up_are_the_estimates() -> None:
+    """Recurring one-block frames (the lookup's hits) give what a fresh estimate gives, with
+    the tracking state too: a block that is no plate in between and the memory running out."""
+    rng = np.random.default_rng(21)
+    pool = [
+        Block(TYPE_COLOR_CODE, 0o12, int(x), int(y), int(w), int(h), 0)
+        for x, y, w, h in zip(
+            rng.integers(150, 170, 12),
+            rng.integers(95, 100, 12),
+            rng.integers(24, 28, 12),
+            rng.integers(14, 17, 12),
+            strict=True,
+        )
+    ] + [Block(TYPE_COLOR_CODE, 0o21, 160, 99, 26, 15, 0), Block(TYPE_NORMAL, 1, 40, 20, 9, 9)]
+    settings = EstimatorSettings(bearing_model="pinhole", memory_frames=2)
+    full, looked_up = FrameEstimator(settings), FrameEstimator(settings)
+    lost = 0
+    for i in rng.integers(0, len(pool), 6000):
+        frame = [pool[int(i)]]
+        e = full.estimate(frame)
+        got = looked_up.estimate_target(frame)
+        assert np.array_equal(got, (e.theta, e.distance, e.confidence), equal_nan=True)
+        assert looked_up._previous == full._previous
+        lost += not e.target_found
+    assert 500 < lost < 2000
+    assert 0 < len(looked_up._targets) < 1000  # it looked up, and it recurred
