@@ -54,7 +54,8 @@ def integrate_speed(
     high-level period (thesis §6.2). Reverse is allowed, as in the original.
     """
     v = speed_command_mps + accel_mps2 * dt_s
-    return max(-speed_limit_mps, min(speed_limit_mps, v))
+    v = v if v < speed_limit_mps else speed_limit_mps  # min(limit, v), see clamp_pwm
+    return v if v > -speed_limit_mps else -speed_limit_mps
 
 
 def pure_pursuit_curvature(
@@ -70,7 +71,7 @@ def pure_pursuit_curvature(
     oscillation at 4 m/s (thesis §6.4.2); 0 by default, which is the plain law. The range is
     floored at ``min_range_m``: a range near zero would command an arbitrarily tight turn.
     """
-    rho = max(range_m, min_range_m)
+    rho = min_range_m if min_range_m > range_m else range_m  # max(range_m, min_range_m)
     return 2.0 * math.sin(theta_rad) / rho - damping_s * theta_rate_radps
 
 
@@ -117,7 +118,10 @@ def clamp_pwm(command: float, pwm_sat: float) -> float:
     """``command`` limited to ``+/-pwm_sat``; a non-finite command is neutral."""
     if not math.isfinite(command):
         return 0.0
-    return max(-pwm_sat, min(pwm_sat, command))
+    # max(-pwm_sat, min(pwm_sat, command)) written out, the same value: the builtins cost as
+    # much as the rest of the tick's arithmetic (fast mode calls this for every car and tick).
+    command = command if command < pwm_sat else pwm_sat
+    return command if command > -pwm_sat else -pwm_sat
 
 
 def velocity_to_pwm_gain(a: float, b: float, max_voltage: float = 36.0) -> float:
@@ -172,7 +176,9 @@ class WheelPid:
                 + (g.kd / self.dt_s) * (e - 2.0 * self.e1 + self.e2)
             )
             limit = g.pwm_sat / abs(g.velocity_to_pwm) if g.velocity_to_pwm else 0.0
-            self.u_mps = max(-limit, min(limit, self.u_mps))
+            u = self.u_mps
+            u = u if u < limit else limit  # max(-limit, min(limit, u)), see clamp_pwm
+            self.u_mps = u if u > -limit else -limit
             pwm = g.velocity_to_pwm * self.u_mps
         self.e2, self.e1 = self.e1, e
         return pwm

@@ -158,8 +158,11 @@ class CameraAverager:
     ) -> None:
         """One frame: the chosen plate's estimate, how many plate candidates it still held
         (``plates``) and how many blocks were rejected as false targets (``rejected``)."""
-        self._plates = max(self._plates, plates)
-        self._rejected = max(self._rejected, rejected)
+        # max(self._plates, plates), written out: the builtin costs more than the rest here.
+        if plates > self._plates:  # noqa: PLR1730
+            self._plates = plates
+        if rejected > self._rejected:  # noqa: PLR1730
+            self._rejected = rejected
         if math.isfinite(distance_m) and math.isfinite(confidence) and math.isfinite(bearing_deg):
             self._sum += distance_m
             self._conf += confidence

@@ -279,13 +279,21 @@ def plate_score(
     previous: tuple[float, float] | None,
     theta_deg: float,
 ) -> float:
-    """How much a block looks like the plate, 0..1.
+    """How much a block looks like the plate, 0..1: its :func:`shape_score`, times its
+    :func:`continuity` with the previous target when there is one."""
+    score = shape_score(block, plate_aspect, signature)
+    if previous is None or score == 0.0:
+        return score
+    return score * continuity(theta_deg, block.range_height_px, previous)
+
+
+def shape_score(block: Block, plate_aspect: float, signature: int) -> float:
+    """How much a block alone looks like the plate, 0..1.
 
     Candidates are the blocks of the plate's ``signature`` (0: any colour code). A colour code
     whose width/height is between half the plate's (the plate turned 60° away) and 1.15 times
     it scores 1 on shape (a normal block, e.g. from the vertical-edge detector, was shaped by
-    its detector and is not judged again); smaller blocks and those far from the previous
-    target's bearing and height (``previous`` = (θ deg, h px)) score less.
+    its detector and is not judged again); smaller blocks score less.
     """
     if block.height <= 0 or block.width <= 0:
         return 0.0
@@ -300,13 +308,17 @@ def plate_score(
         score = _gauss_log(aspect / clamped, 0.25)
     # A couple of pixels is a speck, not a plate one can range on.
     score *= min(1.0, max(0.0, (block.height - 1.0) / 3.0))
-    if previous is not None:
-        prev_theta, prev_height = previous
-        near = math.exp(-0.5 * ((theta_deg - prev_theta) / 5.0) ** 2)
-        near *= _gauss_log(block.range_height_px / prev_height, 0.3) if prev_height > 0 else 1.0
-        # A jump halves the score: the car ahead can move, a distractor usually does not match.
-        score *= 0.5 + 0.5 * near
     return score
+
+
+def continuity(theta_deg: float, height_px: float, previous: tuple[float, float]) -> float:
+    """The factor, 0.5..1, of a block at ``theta_deg`` and ``height_px`` tall given the
+    previous target's ``(θ deg, h px)``: a block far from its bearing and height is likelier a
+    distractor (the car ahead can move, so a jump only halves the score)."""
+    prev_theta, prev_height = previous
+    near = math.exp(-0.5 * ((theta_deg - prev_theta) / 5.0) ** 2)
+    near *= _gauss_log(height_px / prev_height, 0.3) if prev_height > 0 else 1.0
+    return 0.5 + 0.5 * near
 
 
 def choose_target(
@@ -322,37 +334,28 @@ def choose_target(
     its score, reduced by up to a half when a runner-up looks nearly as good: two plausible
     plates mean one of them is a false positive.
     """
-    return TargetChoice(*_choose(blocks, thetas, plate_aspect, signature, previous))
-
-
-def _choose(
-    blocks: Sequence[Block],
-    thetas: Sequence[float],
-    plate_aspect: float,
-    signature: int,
-    previous: tuple[float, float] | None,
-) -> tuple[int, float, tuple[float, ...]]:
-    """:func:`choose_target`'s (index, confidence, scores)."""
-    if len(blocks) == 1:
-        # The usual frame, one plate: nothing to rank (the same numbers as the general case).
-        (theta,) = thetas
-        score = plate_score(blocks[0], plate_aspect, signature, previous, theta)
-        if score <= 0.0:
-            return -1, 0.0, (score,)
-        return 0, score * (1.0 - 0.5 * 0.0 / score), (score,)
     scores = tuple(
         [plate_score(b, plate_aspect, signature, previous, t)
          for b, t in zip(blocks, thetas, strict=True)]
     )  # fmt: skip
+    index, confidence = _rank(scores, [b.range_height_px for b in blocks])
+    return TargetChoice(index, confidence, scores)
+
+
+def _rank(scores: Sequence[float], heights: Sequence[float]) -> tuple[int, float]:
+    """:func:`choose_target`'s (index, confidence) of blocks of these scores and heights."""
+    if len(scores) == 1:
+        # The usual frame, one plate: nothing to rank (the same numbers as the general case).
+        (score,) = scores
+        if score <= 0.0:
+            return -1, 0.0
+        return 0, score * (1.0 - 0.5 * 0.0 / score)
     if not scores or max(scores) <= 0.0:
-        return -1, 0.0, scores
-    order = sorted(
-        range(len(blocks)), key=lambda i: (scores[i], blocks[i].range_height_px), reverse=True
-    )
+        return -1, 0.0
+    order = sorted(range(len(scores)), key=lambda i: (scores[i], heights[i]), reverse=True)
     best = order[0]
     runner_up = scores[order[1]] if len(order) > 1 else 0.0
-    confidence = scores[best] * (1.0 - 0.5 * runner_up / scores[best])
-    return best, confidence, scores
+    return best, scores[best] * (1.0 - 0.5 * runner_up / scores[best])
 
 
 @dataclass(frozen=True, slots=True)
@@ -427,10 +430,7 @@ class FrameEstimator:
         self._pinhole = settings.bearing_model == "pinhole"
         self._cx, self._fx = settings.camera.cx, settings.camera.fx
         self._plate_aspect = settings.plate_width_m / settings.plate_height_m
-        self._targets: dict[
-            tuple[Block, tuple[float, float] | None],
-            tuple[float, float, float, tuple[float, float] | None],
-        ] = {}
+        self._known: dict[Block, tuple[float, float, float, float, bool]] = {}
 
     def bearing(self, block: Block) -> float:
         if self._pinhole:
@@ -459,28 +459,8 @@ class FrameEstimator:
     def estimate_target(self, blocks: Sequence[Block]) -> tuple[float, float, float]:
         """:meth:`estimate`'s ``(theta, distance, confidence)`` (NaN, NaN, 0 without a
         target), the same step of the tracking state, without the :class:`FrameEstimate`
-        (fast mode needs no more, at 50 Hz per car).
-
-        A frame of one block is looked up: its estimate is a function of the block and the
-        previous target alone (with the settings), and the Pixy's integer blocks recur, frame
-        after frame and car after car (fast mode: some four frames in five)."""
-        if len(blocks) != 1:
-            _, _, theta, rho, confidence = self._estimate(blocks)
-            return theta, rho, confidence
-        key = (blocks[0], self._previous)
-        done = self._targets.get(key)
-        if done is None:
-            _, index, theta, rho, confidence = self._estimate(blocks)
-            if len(self._targets) >= 4096:
-                self._targets.clear()
-            self._targets[key] = (theta, rho, confidence, self._previous if index >= 0 else None)
-            return theta, rho, confidence
-        theta, rho, confidence, previous = done
-        if previous is None:
-            self._lost()
-        else:
-            self._previous = previous
-            self._frames_since_target = 0
+        (fast mode needs no more, at 50 Hz per car)."""
+        _, _, theta, rho, confidence = self._estimate(blocks)
         return theta, rho, confidence
 
     def _lost(self) -> None:
@@ -493,24 +473,45 @@ class FrameEstimator:
         self, blocks: Sequence[Block]
     ) -> tuple[tuple[float, ...], int, float, float, float]:
         """(every bearing, target index, its bearing, distance and confidence) of a frame."""
-        s = self._settings
-        bearing = self.bearing
-        thetas = tuple([bearing(b) for b in blocks])
-        index, confidence, _ = _choose(
-            blocks, thetas, self._plate_aspect, s.plate_signature, self._previous
-        )
+        known = self._known
+        facts = [known.get(b) or self._learn(b) for b in blocks]
+        thetas = tuple([f[0] for f in facts])
+        previous = self._previous
+        if previous is None:
+            scores = [f[1] for f in facts]
+        else:
+            # plate_score: the shape's score, times the continuity with the previous target.
+            scores = [
+                f[1] * continuity(f[0], f[2], previous) if f[1] != 0.0 else f[1] for f in facts
+            ]
+        index, confidence = _rank(scores, [f[2] for f in facts])
         if index < 0:
             self._lost()
             return thetas, -1, math.nan, math.nan, 0.0
-        target = blocks[index]
-        theta = thetas[index]
-        model = s.distance_model
-        height = target.range_height_px
-        model_distance = model.distance(height)
-        rho = self._distance(target, model_distance)
-        if not _range_valid(model, height, model_distance):
+        theta, _, height, rho, valid = facts[index]
+        if not valid:
             # Seen but outside what the fit covers: a bearing is still worth something.
             confidence *= 0.3
         self._previous = (theta, height)
         self._frames_since_target = 0
         return thetas, index, theta, rho, confidence
+
+    def _learn(self, block: Block) -> tuple[float, float, float, float, bool]:
+        """What a block's estimate needs of it alone (bearing, shape score, height, distance,
+        whether the model covers it), kept: the Pixy's integer blocks recur frame after frame
+        (a plate at rest in the image), and only the continuity with the previous target
+        differs."""
+        s = self._settings
+        height = block.range_height_px
+        model_distance = s.distance_model.distance(height)
+        facts = (
+            self.bearing(block),
+            shape_score(block, self._plate_aspect, s.plate_signature),
+            height,
+            self._distance(block, model_distance),
+            _range_valid(s.distance_model, height, model_distance),
+        )
+        if len(self._known) >= 4096:
+            self._known.clear()
+        self._known[block] = facts
+        return facts

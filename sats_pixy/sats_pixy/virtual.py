@@ -155,6 +155,23 @@ def _corners(
     return left - b, mid - b, right - b, right + b, mid + b, left + b
 
 
+def _facing(
+    r: float, bearing_deg: float, relative_heading_deg: float
+) -> tuple[float, float, float, float] | None:
+    """(sin θ, cos θ, sin ψ, cos ψ) of a plate in front of the camera and facing it, else
+    ``None`` (:func:`plate_visible`, each sine taken once)."""
+    if r <= 0.0:
+        return None
+    theta = math.radians(bearing_deg)
+    psi = math.radians(relative_heading_deg)
+    s_t, c_t = math.sin(theta), math.cos(theta)
+    s_psi, c_psi = math.sin(psi), math.cos(psi)
+    # plate_visible's (−sin θ)(−sin ψ) + (−cos θ)(−cos ψ), whose negations cancel exactly.
+    if not s_t * s_psi + c_t * c_psi > 0.0:
+        return None
+    return s_t, c_t, s_psi, c_psi
+
+
 def _corners_uv(
     r: float,
     bearing_deg: float,
@@ -172,15 +189,10 @@ def _corners_uv(
     as those functions, so the same bits. A corner is ``c + du·u + dv·v`` with du = −hw, 0, hw
     and dv = ±hh; ``(−hw)·u`` is exactly ``−(hw·u)``, so the products are taken once.
     """
-    if r <= 0.0:
+    facing = _facing(r, bearing_deg, relative_heading_deg)
+    if facing is None:
         return None
-    theta = math.radians(bearing_deg)
-    psi = math.radians(relative_heading_deg)
-    s_t, c_t = math.sin(theta), math.cos(theta)
-    s_psi, c_psi = math.sin(psi), math.cos(psi)
-    # plate_visible's (−sin θ)(−sin ψ) + (−cos θ)(−cos ψ), whose negations cancel exactly.
-    if not s_t * s_psi + c_t * c_psi > 0.0:
-        return None
+    s_t, c_t, s_psi, c_psi = facing
     roll = math.radians(roll_deg)
     c_roll, s_roll = math.cos(roll), math.sin(roll)
     cx, cy, cz = r * s_t, -height_offset_m, r * c_t
@@ -218,25 +230,27 @@ def _level_box(
     ``py − fy·hh/z`` of the nearest depth and the bottom ``py + fy·hh/z`` of it, rounding
     being monotonic (``tests/pixy/test_pixy_level_projection_golden.py``).
     """
-    if r <= 0.0:
+    facing = _facing(r, bearing_deg, relative_heading_deg)
+    if facing is None:
         return None
-    theta = math.radians(bearing_deg)
-    psi = math.radians(relative_heading_deg)
-    s_t, c_t = math.sin(theta), math.cos(theta)
-    s_psi, c_psi = math.sin(psi), math.cos(psi)
-    if not s_t * s_psi + c_t * c_psi > 0.0:
-        return None
+    s_t, c_t, s_psi, c_psi = facing
     hw = plate.width_m / 2.0
     cx, cz = r * s_t, r * c_t
     ax, az = hw * c_psi, hw * -s_psi
     z_l, z_r = cz - az, cz + az
-    near = min(z_l, cz, z_r)
+    # min and max written out (the same values): the builtins cost more than the arithmetic.
+    near = cz if cz < z_l else z_l
+    near = z_r if z_r < near else near
     if near < 0.01:
         return None
     fx, fy, px, py = intrinsics
     u_l, u_m, u_r = px + fx * (cx - ax) / z_l, px + fx * cx / cz, px + fx * (cx + ax) / z_r
     q = fy * (plate.height_m / 2.0) / near
-    return min(u_l, u_m, u_r), max(u_l, u_m, u_r), py - q, py + q
+    left = u_m if u_m < u_l else u_l
+    right = u_m if u_m > u_l else u_l
+    left = u_r if u_r < left else left
+    right = u_r if u_r > right else right
+    return left, right, py - q, py + q
 
 
 def project_plate(
@@ -366,15 +380,18 @@ class PlateProjector:
             left, right, top, bottom = left + j0, right + j1, top + j2, bottom + j3
         # The camera only reports the part of the plate inside the image.
         w, h = camera.width, camera.height
-        left, right = max(left, -0.5), min(right, w - 0.5)
-        top, bottom = max(top, -0.5), min(bottom, h - 0.5)
+        # max(left, -0.5), min(right, w - 0.5) and so on, written out (the same values).
+        left = -0.5 if left < -0.5 else left
+        top = -0.5 if top < -0.5 else top
+        right = w - 0.5 if w - 0.5 < right else right
+        bottom = h - 0.5 if h - 0.5 < bottom else bottom
         width, height = right - left, bottom - top
         if width < 1.0 or height < 1.0 or width * height < noise.min_area_px:
             return None
         key = (
             self.plate.signature,
-            min(max(round((left + right) / 2.0), 0), w - 1),
-            min(max(round((top + bottom) / 2.0), 0), h - 1),
+            _pixel(round((left + right) / 2.0), w),
+            _pixel(round((top + bottom) / 2.0), h),
             round(width),
             round(height),
             round(roll_deg),
@@ -445,6 +462,12 @@ class PlateProjector:
         if self.noise.false_positive and self.rng.random() < self.noise.false_positive:
             blocks.append(self.false_block())
         return blocks
+
+
+def _pixel(i: int, size: int) -> int:
+    """``min(max(i, 0), size - 1)``."""
+    i = 0 if i < 0 else i
+    return size - 1 if size - 1 < i else i
 
 
 def _range(view: PlateView) -> float:

@@ -61,8 +61,12 @@ class CarState:
 
 
 def _drive(pwm: float, deadband: float) -> float:
-    p = max(-1.0, min(1.0, pwm))
-    return math.copysign(max(abs(p) - deadband, 0.0), p)
+    # max(-1, min(1, pwm)) and max(|p| - deadband, 0) written out (the same values): the
+    # builtins cost more than the arithmetic, twice per car and tick.
+    p = pwm if pwm < 1.0 else 1.0
+    p = p if p > -1.0 else -1.0
+    drive = abs(p) - deadband
+    return math.copysign(0.0 if drive < 0.0 else drive, p)
 
 
 class Dynamics:

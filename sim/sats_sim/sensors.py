@@ -90,7 +90,8 @@ class SensorModel:
             # A single beam straight ahead: it hits the car ahead only if that car's rear
             # crosses the line of sight.
             if 0.0 < gap < LIDAR_MAX_RANGE_M and abs(right) < CAR_WIDTH_M / 2 + 0.05:
-                front = max(0.01, gap + n.lidar_m * g[0])
+                front = gap + n.lidar_m * g[0]
+                front = front if front > 0.01 else 0.01  # max(0.01, front)
             if gap > 0.0:
                 # The camera sits at the front bumper, the plate on the rear of the car ahead.
                 bearing = math.degrees(math.atan2(right, gap))

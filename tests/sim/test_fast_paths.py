@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from sats_pixy.estimators import EstimatorSettings, FrameEstimator
+from sats_pixy.estimators import EstimatorSettings, FrameEstimator, choose_target, range_valid
 from sats_pixy.protocol import TYPE_COLOR_CODE, TYPE_NORMAL, Block
 from sats_pixy.virtual import PixyNoise, PlateProjector, PlateView
 
@@ -102,9 +102,10 @@ def test_estimate_target_is_the_estimates_target(settings: EstimatorSettings) ->
     assert 300 < found < 1400  # frames with and without a target
 
 
-def test_one_block_frames_looked_up_are_the_estimates() -> None:
-    """Recurring one-block frames (the lookup's hits) give what a fresh estimate gives, with
-    the tracking state too: a block that is no plate in between and the memory running out."""
+def test_blocks_looked_up_give_what_choose_target_and_the_models_give() -> None:
+    """The estimator keeps what it needs of each block (``FrameEstimator._learn``): recurring
+    frames (its hits) give what the general functions give from scratch, the tracking state
+    too: frames of one and of two blocks, a block that is no plate, the memory running out."""
     rng = np.random.default_rng(21)
     pool = [
         Block(TYPE_COLOR_CODE, 0o12, int(x), int(y), int(w), int(h), 0)
@@ -112,19 +113,31 @@ def test_one_block_frames_looked_up_are_the_estimates() -> None:
             rng.integers(150, 170, 12),
             rng.integers(95, 100, 12),
             rng.integers(24, 28, 12),
-            rng.integers(14, 17, 12),
+            rng.integers(10, 17, 12),
             strict=True,
         )
     ] + [Block(TYPE_COLOR_CODE, 0o21, 160, 99, 26, 15, 0), Block(TYPE_NORMAL, 1, 40, 20, 9, 9)]
     settings = EstimatorSettings(bearing_model="pinhole", memory_frames=2)
-    full, looked_up = FrameEstimator(settings), FrameEstimator(settings)
-    lost = 0
-    for i in rng.integers(0, len(pool), 6000):
-        frame = [pool[int(i)]]
-        e = full.estimate(frame)
-        got = looked_up.estimate_target(frame)
-        assert np.array_equal(got, (e.theta, e.distance, e.confidence), equal_nan=True)
-        assert looked_up._previous == full._previous
-        lost += not e.target_found
-    assert 500 < lost < 2000
-    assert 0 < len(looked_up._targets) < 1000  # it looked up, and it recurred
+    estimator = FrameEstimator(settings)
+    previous: tuple[float, float] | None = None
+    since = lost = 0
+    for _ in range(6000):
+        frame = [pool[int(i)] for i in rng.integers(0, len(pool), 1 + int(rng.random() < 0.2))]
+        thetas = [estimator.bearing(b) for b in frame]
+        choice = choose_target(frame, thetas, previous=previous)
+        theta, distance, confidence = estimator.estimate_target(frame)
+        if choice.index < 0:
+            assert math.isnan(theta) and math.isnan(distance) and confidence == 0.0
+            since, lost = since + 1, lost + 1
+            previous = None if since > settings.memory_frames else previous
+        else:
+            block = frame[choice.index]
+            height = block.range_height_px
+            valid = range_valid(settings.distance_model, height)
+            assert theta == thetas[choice.index]
+            assert confidence == choice.confidence * (1.0 if valid else 0.3)
+            assert distance == settings.distance_model.distance(height)
+            previous, since = (theta, height), 0
+        assert estimator._previous == previous
+    assert 300 < lost < 2000
+    assert 0 < len(estimator._known) <= len(pool)  # it looked up, and it recurred
