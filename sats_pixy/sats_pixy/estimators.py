@@ -473,18 +473,28 @@ class FrameEstimator:
         self, blocks: Sequence[Block]
     ) -> tuple[tuple[float, ...], int, float, float, float]:
         """(every bearing, target index, its bearing, distance and confidence) of a frame."""
-        known = self._known
-        facts = [known.get(b) or self._learn(b) for b in blocks]
-        thetas = tuple([f[0] for f in facts])
-        previous = self._previous
-        if previous is None:
-            scores = [f[1] for f in facts]
+        known, previous = self._known, self._previous
+        thetas: tuple[float, ...]
+        if len(blocks) == 1:
+            # The usual frame, written without the comprehensions (each costs a call).
+            block = blocks[0]
+            fact = known.get(block) or self._learn(block)
+            facts, thetas = [fact], (fact[0],)
+            score = fact[1]
+            if previous is not None and score != 0.0:
+                score *= continuity(fact[0], fact[2], previous)
+            index, confidence = _rank((score,), (fact[2],))
         else:
+            facts = [known.get(b) or self._learn(b) for b in blocks]
+            thetas = tuple([f[0] for f in facts])
             # plate_score: the shape's score, times the continuity with the previous target.
             scores = [
-                f[1] * continuity(f[0], f[2], previous) if f[1] != 0.0 else f[1] for f in facts
+                f[1] * continuity(f[0], f[2], previous)
+                if previous is not None and f[1] != 0.0
+                else f[1]
+                for f in facts
             ]
-        index, confidence = _rank(scores, [f[2] for f in facts])
+            index, confidence = _rank(scores, [f[2] for f in facts])
         if index < 0:
             self._lost()
             return thetas, -1, math.nan, math.nan, 0.0
