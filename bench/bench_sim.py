@@ -1,17 +1,18 @@
 """Simulator benchmark: fast-mode speed and the SIL's CPU. Prints figures, asserts nothing.
 
     source env.sh && python bench/bench_sim.py [--seconds 60] [--sil-seconds 30] [--no-sil]
-        [--baseline REV]
+        [--baseline REV] [--instructions]
 
 Fast mode: simulated seconds per wall second for 2 and 10 cars (goals: >= 200x real time for
 2, >= 50x for 10), and per CPU second of the run, the best of ``--rounds`` runs, each in its own
-process. ``--baseline REV``
-also times the fast mode of git revision REV (its Python packages, unpacked into a temporary
-folder and put first on the path), interleaved run by run with this tree's, so both see the
-same load. SIL: total CPU time of the simulator and every node process for a 2-car run, as a
-share of one core over the run's wall time (`sats-sim run --no-web`), and per simulated second:
-the SIL runs on simulated time as fast as the machine allows, so the share is what it could get,
-and the CPU per simulated second is its cost (`bench_sil_load.py`: 2 to 10 cars, with load).
+process. ``--baseline REV`` also times the fast mode of git revision REV (its Python packages,
+unpacked into a temporary folder and put first on the path), interleaved run by run with this
+tree's, so both see the same load. ``--instructions`` adds each side's instructions per tick
+under callgrind, a figure the load does not change. SIL: total CPU time of the simulator and
+every node process for a 2-car run, as a share of one core over the run's wall time
+(`sats-sim run --no-web`), and per simulated second: the SIL runs on simulated time as fast as
+the machine allows, so the share is what it could get, and the CPU per simulated second is its
+cost (`bench_sil_load.py`: 2 to 10 cars, with load).
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -36,6 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # The repository folders of the Python packages fast mode imports.
 PACKAGES = ("sim", "sats_car_ros", "sats_pixy", "sats_sensor_hub")
 CARS = (2, 10)
+TICKS_PER_S = 50  # the controller rate fast mode steps at
 
 
 def fast_speed(cars: int, seconds: float) -> tuple[float, float]:
@@ -77,6 +81,27 @@ def timed_run(cars: int, seconds: float, path: list[str] | None) -> tuple[float,
     return float(result["speed"]), float(result["cpu_speed"])
 
 
+def instructions_per_tick(cars: int, path: list[str] | None) -> int:
+    """Instructions per controller tick (callgrind, which the machine's load does not change):
+    the difference of a 14 s and a 4 s run, so start-up and the first seconds cancel out.
+    One hash seed and one BLAS thread: string hashes and a spinning BLAS thread otherwise move
+    the count by a few per cent from run to run."""
+    env = {**os.environ, "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1"}
+    if path:
+        env["PYTHONPATH"] = os.pathsep.join([*path, env.get("PYTHONPATH", "")])
+    counts = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seconds in (4.0, 14.0):
+            err = subprocess.run(
+                ["valgrind", "--tool=callgrind", "--trace-children=yes",
+                 f"--callgrind-out-file={tmp}/out.%p",
+                 sys.executable, __file__, "--worker", str(cars), str(seconds)],
+                env=env, check=True, capture_output=True, text=True,
+            ).stderr  # fmt: skip
+            counts.append(int(re.findall(r"Collected : (\d+)", err)[-1]))
+    return round((counts[1] - counts[0]) / (10.0 * TICKS_PER_S))
+
+
 def sil_cpu(seconds: float) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as out:
@@ -107,6 +132,11 @@ def main() -> int:
     parser.add_argument("--baseline", metavar="REV", help="also time git revision REV")
     parser.add_argument("--sil-seconds", type=float, default=30.0, help="SIL driving time")
     parser.add_argument("--no-sil", action="store_true")
+    parser.add_argument(
+        "--instructions",
+        action="store_true",
+        help="also count instructions per tick under callgrind (slow: minutes)",
+    )
     parser.add_argument("--worker", nargs=2, metavar=("CARS", "SECONDS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -137,6 +167,18 @@ def main() -> int:
             # machine than the wall clock (it still shares caches and cores with it).
             print(line + f", {cpu:6.1f} simulated s per CPU-s")
     print(f"load average {os.getloadavg()[0]:.1f} at the end of fast mode")
+    if args.instructions:
+        if shutil.which("valgrind") is None:
+            print("instructions: valgrind is not installed", file=sys.stderr)
+            return 1
+        with tempfile.TemporaryDirectory() as tmp:
+            if args.baseline:
+                sides[f"baseline {args.baseline}"] = unpack(args.baseline, Path(tmp))
+            print("instructions per tick (callgrind, 4 s to 14 s simulated):")
+            for cars in CARS:
+                for name, path in sides.items():
+                    count = instructions_per_tick(cars, path)
+                    print(f"  {cars:2d} cars, {name}: {count / 1000:7.0f} k")
     if not args.no_sil:
         cpu, wall = sil_cpu(args.sil_seconds)
         print(
