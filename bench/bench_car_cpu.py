@@ -163,7 +163,11 @@ class Station:
             self.node.destroy_subscription(sub)
         if self._command is not None:
             self.node.destroy_publisher(self._command)
-        self._command = self.node.create_publisher(CarCommand, f"/{name}/car_command", 10)
+        # Latched, as the station's: a transient-local writer also serves the volatile reader
+        # of today's controller, and the baseline tree's controller asks for transient local.
+        self._command = self.node.create_publisher(
+            CarCommand, f"/{name}/car_command", self._latched
+        )
         self._subs = [
             self.node.create_subscription(
                 ControllerCommand, f"/{name}/controller_command", self._on_command, 50
