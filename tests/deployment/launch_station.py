@@ -54,11 +54,19 @@ class TestStation:
         return out
 
     def wait_for_cars(self, cars: list[str], timeout_s: float) -> bool:
-        """Every car reports a status and has heard /master lately (it can be armed)."""
+        """Every car reports a status, has heard /master and its sensor hub lately (it can be
+        armed: a controller armed before its hub's first frame reaches it stops at once,
+        latched, "no sensor_data for inf s"; seen with three node processes on a loaded
+        machine, where the controller discovers the hub seconds after the station)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             st = self.statuses()
-            if all(c in st and 0 <= st[c].get("master_age", 99.0) < 0.5 for c in cars):
+            if all(
+                c in st
+                and 0 <= st[c].get("master_age", 99.0) < 0.5
+                and 0 <= st[c].get("sensor_age", 99.0) < 0.5
+                for c in cars
+            ):
                 return True
             time.sleep(0.1)
         return False
