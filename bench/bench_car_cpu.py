@@ -66,9 +66,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sats_car_msgs.msg import CarCommand, CarStatus, ControllerCommand, MasterCommand
 from sats_car_ros.pwm import VirtualPwm
 from sats_car_ros.runtime import make_executor, spin
+from sats_car_ros.track import default_track_file
 from sats_pixy.virtual import PlateProjector, PlateView, VirtualPixy
 from sats_sensor_hub.virtual_board import ScriptedProfile, VirtualTivaC
-from sats_sim.track import default_track_file
 
 GOAL_CPU_S_PER_S = 0.12
 GOAL_RATIO = 4.0

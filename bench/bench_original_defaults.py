@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from sats_car_ros.track import load_track
 from sats_sim.fast import FOLLOWER_VALUES, LEADER_VALUES, START_GAP_M, FastSim, Scenario
-from sats_sim.track import load_track
 
 LAP_S = load_track("recorded").length_m / 2.0
 

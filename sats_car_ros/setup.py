@@ -10,15 +10,18 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test*"]),
+    package_data={PACKAGE: ["data/*.csv"]},
     data_files=[
         # `ros2 run sats_car_ros <executable>` on a native ROS 2 install looks in lib/<package>.
         (f"lib/{PACKAGE}", glob("scripts/*")),
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/data", glob(f"{PACKAGE}/data/*.csv")),
     ],
     install_requires=["setuptools"],
-    zip_safe=True,
+    # track.track_file hands out file paths into the package's data/.
+    zip_safe=False,
     maintainer="sats maintainers",
     maintainer_email="sats-maintainers@users.noreply.github.com",
     description=__doc__,

@@ -10,13 +10,13 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test*"]),
-    package_data={PACKAGE: ["data/*.csv", "data/*.yaml", "attacks/*.yaml"]},
+    package_data={PACKAGE: ["data/*.yaml", "attacks/*.yaml"]},
     data_files=[
         # `ros2 run sats_sim <executable>` on a native ROS 2 install looks in lib/<package>.
         (f"lib/{PACKAGE}", glob("scripts/*")),
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/data", glob("sats_sim/data/*.csv") + glob("sats_sim/data/*.yaml")),
+        (f"share/{PACKAGE}/data", glob("sats_sim/data/*.yaml")),
         (f"share/{PACKAGE}/attacks", glob("sats_sim/attacks/*.yaml")),
     ],
     install_requires=["setuptools"],

@@ -35,8 +35,7 @@ from rclpy.serialization import deserialize_message
 from sats_bag.bagio import BagError, iter_raw
 from sats_bag.topics import remap as remap_topic
 from sats_car_ros.control import Mode
-from sats_car_ros.controller import CarController
-from sats_car_ros.controller_node import STATUS_EVERY_TICKS
+from sats_car_ros.controller import STATUS_EVERY_TICKS, CarController
 from sats_car_ros.integrity import block_distances
 from sats_car_ros.path import GeoPath
 from sats_car_ros.safety import SafetySupervisor

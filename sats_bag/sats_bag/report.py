@@ -2,7 +2,7 @@
 
 From any bag, simulated or real: positions come from ``/<car>/sim/truth`` (the simulator's
 ground truth) when the bag has it, else from ``/<car>/gps``; path error is the distance from the
-track polyline (``GeoPath.path_error_m``, the default track is ``sats_sim.track.load_track()``);
+track polyline (``GeoPath.path_error_m``, the default track is ``sats_car_ros.track.load_track()``);
 following distance is the controller's range estimate (``/<car>/status`` ``distance``) and the
 raw lidar (``/<car>/sensor_data`` ``front.distance``, where 0 means no return); speed is the
 controller's (``status.speed``); every stop (``status.stop_reason``, with its name: e-stop,
@@ -45,7 +45,7 @@ from sats_bag.topics import car_topic
 from sats_car_ros.integrity import ALARM_NAMES
 from sats_car_ros.path import GeoPath
 from sats_car_ros.station import REASON_NAMES
-from sats_sim.track import load_track
+from sats_car_ros.track import load_track
 
 FloatArray = npt.NDArray[np.float64]
 

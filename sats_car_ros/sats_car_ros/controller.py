@@ -58,6 +58,9 @@ from sats_car_ros.safety import StopReason
 
 CURVATURE_HOLD_TAU_S = 1.0  # time constant of the curvature the bearing hold keeps
 STANDSTILL_MPS = 0.2  # below this a follower closer than its standstill spacing holds still
+# The node publishes status every this many ticks (10 Hz at 50 Hz); here, not in the node,
+# because a bag replay reads the high level's phase from the recorded status cadence.
+STATUS_EVERY_TICKS = 5
 
 
 class RangeSource(enum.IntEnum):

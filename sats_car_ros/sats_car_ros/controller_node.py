@@ -58,7 +58,7 @@ from sats_car_msgs.msg import (
 )
 from sats_car_ros import stop_request
 from sats_car_ros.control import Mode, TickOutput
-from sats_car_ros.controller import CarController
+from sats_car_ros.controller import STATUS_EVERY_TICKS, CarController
 from sats_car_ros.integrity import (
     PUSH_SIGNATURE,
     STATUS_FIELDS,
@@ -104,7 +104,6 @@ OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # heading_info: the original's (geometry_msgs/Point32, queue 3) on the GPS leader.
 HEADING_INFO_QOS = QoSProfile(depth=3, reliability=ReliabilityPolicy.RELIABLE)
 
-STATUS_EVERY_TICKS = 5  # 10 Hz at 50 Hz
 DIAGNOSTICS_PERIOD_S = 1.0
 # On simulated time only: what the controller has received, for the simulator's lockstep
 # (sats_sim.sil), after every input and every tick: message counts (camera: frames with

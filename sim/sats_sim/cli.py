@@ -40,7 +40,7 @@ def _positive_float(text: str) -> float:
 
 def _track(args: argparse.Namespace) -> str | None:
     """``--track`` checked before anything starts (a bad one is a one-line error, exit 2)."""
-    from sats_sim.track import set_default_track
+    from sats_car_ros.track import set_default_track
 
     if args.track is None:
         return None
@@ -99,7 +99,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_track(args: argparse.Namespace) -> int:
-    from sats_sim.track import oval_latlon, stadium_track_file, write_csv
+    from sats_car_ros.track import oval_latlon, stadium_track_file, write_csv
 
     out = Path(args.out) if args.out else stadium_track_file()
     write_csv(out, *oval_latlon())

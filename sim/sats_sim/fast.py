@@ -25,6 +25,7 @@ from sats_car_ros.params import ControllerConfig
 from sats_car_ros.path import GeoPath
 from sats_car_ros.safety import SafetySupervisor
 from sats_car_ros.station import MonitorVerdict, StringMonitor
+from sats_car_ros.track import load_track
 from sats_pixy.estimators import EstimatorSettings, FrameEstimate, FrameEstimator
 from sats_pixy.virtual import PixyNoise, PlateProjector, PlateView
 from sats_sim.attacks import Attack, AttackScenario, SensorFrame, Tamper, View
@@ -37,7 +38,6 @@ from sats_sim.sensors import (
     SensorModel,
     Values,
 )
-from sats_sim.track import load_track
 
 FloatArray = npt.NDArray[np.float64]
 

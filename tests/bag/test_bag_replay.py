@@ -34,7 +34,7 @@ META = json.loads((DATA / "platoon3.json").read_text())
 
 def config(car: str, **changes: Any) -> Any:
     from sats_car_ros.params import ControllerConfig
-    from sats_sim.track import track_file
+    from sats_car_ros.track import track_file
 
     values = dict(META["cars"][car]["params"])  # what the recorded controllers ran with
     if values.get("path_file") == "<track>":

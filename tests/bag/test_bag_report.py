@@ -25,7 +25,7 @@ TRACK = json.loads((DATA / "platoon3.json").read_text())["track"]
 
 
 def track() -> str:
-    from sats_sim.track import track_file
+    from sats_car_ros.track import track_file
 
     return str(track_file(TRACK))
 
@@ -87,7 +87,7 @@ def test_settling_time_changes_what_is_counted(tmp_path: Path, report: dict) -> 
 def test_moved_track_moves_the_path_error(tmp_path: Path, report: dict) -> None:
     """--track is used: the oval shifted 10 m north gives path errors of about 10 m."""
     from sats_car_ros.path import metres_per_degree
-    from sats_sim.track import write_csv
+    from sats_car_ros.track import write_csv
 
     lat, lon = np.loadtxt(track(), delimiter=",")
     m_lat, _ = metres_per_degree(float(lat.mean()))

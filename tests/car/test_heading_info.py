@@ -32,7 +32,7 @@ def test_the_gps_leader_publishes_heading_info(ros_context: Any, tmp_path: Path)
 
     from sats_car_msgs.msg import CarCommand, GpsData, SensorData
     from sats_car_ros.pwm import VirtualPwm
-    from sats_sim.track import load_track, recorded_track_file
+    from sats_car_ros.track import load_track, recorded_track_file
 
     path = load_track("recorded")
     i = 300

@@ -107,7 +107,7 @@ def test_converted_files_hold_what_the_original_ran(tmp_path: Path) -> None:
 def test_lookahead_lands_on_the_originals_goal_point() -> None:
     """On the recorded path, the converted lookahead picks the original's index + 20 (and
     params0's -19) at every point but those whose window spans the loop's closing gap."""
-    from sats_sim.track import load_track
+    from sats_car_ros.track import load_track
 
     path = load_track("recorded")
     n = path.lat.size
@@ -122,7 +122,7 @@ def test_lookahead_lands_on_the_originals_goal_point() -> None:
 
 
 def test_spacing_is_the_recorded_paths() -> None:
-    from sats_sim.track import recorded_track_file
+    from sats_car_ros.track import recorded_track_file
 
     assert path_spacing_m(recorded_track_file()) == pytest.approx(ORIGINAL_PATH_SPACING_M, abs=5e-6)
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from sats_car_ros.path import NEAR_CELL_M, GeoPath
-from sats_sim.track import load_track
+from sats_car_ros.track import load_track
 
 
 def reference_closest(path: GeoPath, lat: float, lon: float) -> int:

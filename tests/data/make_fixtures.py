@@ -127,9 +127,9 @@ def main() -> int:
     from sats_car_ros.controller_node import COMMAND_QOS
     from sats_car_ros.master_node import AUDIT_QOS
     from sats_car_ros.pwm import VirtualPwm
+    from sats_car_ros.track import track_file
     from sats_sim.fast import FastSim, Scenario
     from sats_sim.sensors import Reading
-    from sats_sim.track import track_file
 
     track = str(track_file(TRACK))
     work = Path(tempfile.mkdtemp(prefix="sats-fixtures-"))

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from sats_car_ros.track import load_track
 from sats_sim.dynamics import CarParams, CarState, Dynamics
 from sats_sim.sensors import NoiseParams, Reading, SensorModel
-from sats_sim.track import load_track
 
 
 def test_path_errors_of_many_points_are_each_points_path_error() -> None:

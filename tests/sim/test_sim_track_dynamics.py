@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from sats_car_ros.path import GeoPath
+from sats_car_ros.track import default_track_file, load_track, oval_latlon, write_csv
 from sats_sim.dynamics import CarParams, CarState, Dynamics
 from sats_sim.sensors import NoiseParams, SensorModel
-from sats_sim.track import default_track_file, load_track, oval_latlon, write_csv
 
 
 @pytest.mark.parametrize(
@@ -40,10 +40,11 @@ def test_shipped_tracks_match_the_facts(
 
 def test_default_track_is_the_original_recording() -> None:
     """The shipped recording is the original's path.csv byte for byte (its SHA-256 is in
-    sim/sats_sim/data/README.md): 1006 points, and the default of fast mode and the SIL."""
+    sats_car_ros/sats_car_ros/data/README.md): 1006 points, and the default of fast mode and
+    the SIL."""
     import hashlib
 
-    from sats_sim.track import recorded_track_file
+    from sats_car_ros.track import recorded_track_file
 
     data = recorded_track_file().read_bytes()
     digest = "f3eab1a8bf94f03e0e21e59cf536694b46b9485340dffa2c947b03a945323e26"
@@ -56,7 +57,7 @@ def test_default_track_is_the_original_recording() -> None:
 
 
 def test_shipped_stadium_csv_is_the_generator_output(tmp_path: Path) -> None:
-    from sats_sim.track import stadium_track_file
+    from sats_car_ros.track import stadium_track_file
 
     out = tmp_path / "track.csv"
     write_csv(out, *oval_latlon())
@@ -64,7 +65,7 @@ def test_shipped_stadium_csv_is_the_generator_output(tmp_path: Path) -> None:
 
 
 def test_track_names_and_files(tmp_path: Path) -> None:
-    from sats_sim.track import set_default_track, stadium_track_file, track_file
+    from sats_car_ros.track import set_default_track, stadium_track_file, track_file
 
     assert track_file("stadium") == stadium_track_file()
     with pytest.raises(ValueError, match="neither recorded nor stadium nor a file"):
