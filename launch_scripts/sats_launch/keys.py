@@ -21,7 +21,7 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from sats_car_ros.integrity import (
+from sats_car_ros.auth import (
     KEY_ENV,
     KEY_FILE_ENV,
     MIN_KEY_BYTES,

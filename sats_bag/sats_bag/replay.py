@@ -36,8 +36,8 @@ from sats_bag.bagio import BagError, iter_raw
 from sats_bag.topics import remap as remap_topic
 from sats_car_ros.control import Mode
 from sats_car_ros.controller import STATUS_EVERY_TICKS, CarController
-from sats_car_ros.integrity import block_distances
 from sats_car_ros.path import GeoPath
+from sats_car_ros.range_checks import block_distances
 from sats_car_ros.safety import SafetySupervisor
 
 

@@ -42,7 +42,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from sats_bag.bagio import BagError, iter_raw, read_info
 from sats_bag.topics import car_topic
-from sats_car_ros.integrity import ALARM_NAMES
+from sats_car_ros.alarms import ALARM_NAMES
 from sats_car_ros.path import GeoPath
 from sats_car_ros.station import REASON_NAMES
 from sats_car_ros.track import load_track

@@ -16,7 +16,7 @@ uint8 REASON_LOOP_OVERRUN = 5
 # The node is shutting down or caught an internal error.
 uint8 REASON_FAULT = 6
 # A follower lost the range or the bearing of the car ahead and braked itself to a stop
-# (integrity.BlindStop); it stays stopped until a new car_command or a re-arm.
+# (blind_stop.BlindStop); it stays stopped until a new car_command or a re-arm.
 uint8 REASON_BLIND_STOP = 7
 # The leader drove on dead reckoning (its GPS untrusted) for gps_dead_reckon seconds and braked
 # itself to a stop; it stays stopped until a new car_command or a re-arm.

@@ -25,6 +25,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from sats_car_ros.alarms import ALARM_CAMERA_LOST, ALARM_COMMAND_REJECTED, ALARM_GPS_IMPLAUSIBLE
+from sats_car_ros.auth import CommandVerifier, MasterVerifier
+from sats_car_ros.blind_stop import BlindStop
 from sats_car_ros.control import (
     Mode,
     SpeedIntegrator,
@@ -38,22 +41,16 @@ from sats_car_ros.control import (
     velocity_profile,
 )
 from sats_car_ros.ekf import EkfUpdate, RangeBearingEkf
-from sats_car_ros.integrity import (
-    ALARM_CAMERA_LOST,
-    ALARM_COMMAND_REJECTED,
-    ALARM_GPS_IMPLAUSIBLE,
-    BlindStop,
+from sats_car_ros.gps_check import GpsCheck
+from sats_car_ros.params import ControllerConfig
+from sats_car_ros.path import GeoPath
+from sats_car_ros.range_checks import (
     CameraAverager,
     CameraRange,
-    CommandVerifier,
-    GpsCheck,
-    MasterVerifier,
     RangeIntegrity,
     Source,
     consistent_block,
 )
-from sats_car_ros.params import ControllerConfig
-from sats_car_ros.path import GeoPath
 from sats_car_ros.safety import StopReason
 
 CURVATURE_HOLD_TAU_S = 1.0  # time constant of the curvature the bearing hold keeps
@@ -82,7 +79,7 @@ class HighLevelState:
     path_error_m: float = math.nan
     range_source: RangeSource = RangeSource.NONE
     ekf_update: EkfUpdate | None = None
-    alarms: int = 0  # CarStatus.ALARM_* bits of the range checks (integrity.py)
+    alarms: int = 0  # CarStatus.ALARM_* bits (alarms.py)
     lidar_trusted: bool = True
     camera_trusted: bool = True
     blind_stop: str = ""  # why the follower is braking to a stop ("" = it is not)
@@ -204,7 +201,7 @@ class CarController:
         self, lat_deg: float, lon_deg: float, yaw_deg: float, now_s: float = math.nan
     ) -> None:
         """A GPS/INS fix. With its time ``now_s``, on a car that steers on GPS (``gps_mode``,
-        the leader), the fix is checked against the wheel odometry (``integrity.GpsCheck``):
+        the leader), the fix is checked against the wheel odometry (``gps_check.GpsCheck``):
         an implausible one raises ``ALARM_GPS_IMPLAUSIBLE`` and the path is followed on dead
         reckoning instead. Followers do not steer on GPS: theirs is not checked."""
         if not all(math.isfinite(v) for v in (lat_deg, lon_deg, yaw_deg)):
@@ -231,10 +228,10 @@ class CarController:
 
         ``distance_m``, ``confidence`` and ``theta_deg`` are the chosen plate's distance
         estimate (BlockInfo ``distance``, from its height), confidence and bearing: the range
-        checks compare them with the lidar and fall back on them (``integrity.py``).
+        checks compare them with the lidar and fall back on them (``range_checks.py``).
         ``distances_m`` (optional, one per bearing) are every block's distance: with more
         than one plate in view, or a camera under suspicion, only the block consistent with
-        the lidar (``integrity.consistent_block``) is used; the others are false targets.
+        the lidar (``range_checks.consistent_block``) is used; the others are false targets.
         """
         thetas = list(thetas_deg)
         plates = 0

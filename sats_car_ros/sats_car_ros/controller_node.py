@@ -57,17 +57,10 @@ from sats_car_msgs.msg import (
     SensorData,
 )
 from sats_car_ros import stop_request
+from sats_car_ros.alarms import alarm_names
+from sats_car_ros.auth import PUSH_SIGNATURE, STATUS_FIELDS, PushVerifier, StatusSigner, load_key
 from sats_car_ros.control import Mode, TickOutput
 from sats_car_ros.controller import STATUS_EVERY_TICKS, CarController
-from sats_car_ros.integrity import (
-    PUSH_SIGNATURE,
-    STATUS_FIELDS,
-    PushVerifier,
-    StatusSigner,
-    alarm_names,
-    block_distances,
-    load_key,
-)
 from sats_car_ros.param_files import (
     ParamFileError,
     check_node_overrides,
@@ -77,6 +70,7 @@ from sats_car_ros.param_files import (
 from sats_car_ros.params import SPEC_BY_NAME, SPECS, ControllerConfig, ParamSpec, validate
 from sats_car_ros.path import GeoPath
 from sats_car_ros.pwm import PwmOutput
+from sats_car_ros.range_checks import block_distances
 from sats_car_ros.runtime import make_executor, spin
 from sats_car_ros.safety import SafetyState, SafetySupervisor, StopReason, reported
 

@@ -50,8 +50,7 @@ from std_srvs.srv import Trigger
 from sats_car_msgs.msg import CarCommand, CarStatus, MasterCommand
 from sats_car_ros import stop_request
 from sats_car_ros.audit import AuditLog, printable
-from sats_car_ros.controller_node import COMMAND_QOS, STATUS_QOS
-from sats_car_ros.integrity import (
+from sats_car_ros.auth import (
     PUSH_SIGNATURE,
     AuditSigner,
     AuditVerifier,
@@ -62,6 +61,7 @@ from sats_car_ros.integrity import (
     key_fingerprint,
     load_key,
 )
+from sats_car_ros.controller_node import COMMAND_QOS, STATUS_QOS
 from sats_car_ros.station import (
     AuditEntry,
     Fleet,

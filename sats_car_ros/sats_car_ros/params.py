@@ -18,7 +18,8 @@ from typing import Any
 
 from sats_car_ros.control import HeadwayGains, WheelPidGains, velocity_to_pwm_gain
 from sats_car_ros.ekf import EKF_VARIANTS, EkfParams
-from sats_car_ros.integrity import GpsCheckParams, IntegrityParams
+from sats_car_ros.gps_check import GpsCheckParams
+from sats_car_ros.range_checks import IntegrityParams
 from sats_car_ros.safety import SafetyParams
 
 Value = bool | int | float | str
@@ -156,7 +157,7 @@ SPECS: tuple[ParamSpec, ...] = (
     _p("camera_timeout", 0.5, "camera bearings older than this are not used, s", 0.02, 10.0),
     _p("pwm_root", "/sys/class/pwm/pwmchip0", "sysfs PWM chip folder", read_only=True),
     _p("pwm_init", False, "export the channels, set the 20 ms period, enable", read_only=True),
-    # Integrity (issue #11, integrity.py): range cross-check, camera fallback, commands.
+    # Integrity (issue #11: range_checks.py, blind_stop.py, gps_check.py, auth.py).
     _p("range_crosscheck", True, "plausibility, rate and lidar-camera cross-checks, alarms"),
     _p("camera_fallback", True, "range from the camera while the lidar is untrusted"),
     _p("crosscheck_tolerance_m", 0.35, "lidar-camera disagreement allowed, m", 0.01, 10.0),

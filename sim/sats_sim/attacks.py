@@ -193,7 +193,7 @@ def _attack(raw: Any, index: int, cars: int, source: str) -> Attack:
         if target == "bb1":
             raise ValueError(f"{where}.target: the leader follows the GPS path, not gains")
     if kind == "rogue_command":
-        from sats_car_ros.integrity import COMMAND_FIELDS  # noqa: PLC0415
+        from sats_car_ros.auth import COMMAND_FIELDS  # noqa: PLC0415
 
         allowed = {n for n, _ in COMMAND_FIELDS}
         bad = set(params["fields"]) - allowed

@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from sats_car_ros.auth import CommandSigner, MasterSigner
 from sats_car_ros.control import Mode
 from sats_car_ros.controller import CarController
-from sats_car_ros.integrity import CommandSigner, MasterSigner
 from sats_car_ros.params import ControllerConfig
 from sats_car_ros.path import GeoPath
 from sats_car_ros.safety import SafetySupervisor
@@ -79,7 +79,7 @@ class Scenario:
     leader_period_s: float = 0.0
     # Attack scenarios (sats_sim.attacks) acting on the readings fed to the cores.
     attacks: tuple[Attack, ...] = ()
-    # The station signs car_command and the cars check it (integrity.py); None: no key.
+    # The station signs car_command and the cars check it (auth.py); None: no key.
     command_key: bytes | None = None
 
 
@@ -625,7 +625,7 @@ def attack_summary(
     low, high = spec.band_m
     in_band = bool(np.all((gaps >= low) & (gaps <= high)))
     bits = int(np.bitwise_or.reduce(any_alarm[t >= start])) if car_ttd is not None else 0
-    from sats_car_ros.integrity import alarm_names  # noqa: PLC0415
+    from sats_car_ros.alarms import alarm_names  # noqa: PLC0415
 
     return {
         "scenario": spec.name,

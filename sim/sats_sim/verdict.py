@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from sats_car_ros.integrity import ALARM_NAMES
+from sats_car_ros.alarms import ALARM_NAMES
 from sats_car_ros.safety import StopReason
 from sats_car_ros.station import REASON_NAMES
 

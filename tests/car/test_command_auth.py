@@ -1,4 +1,4 @@
-"""Command authentication (sats_car_ros.integrity): HMAC-signed car_command with a per-car
+"""Command authentication (sats_car_ros.auth): HMAC-signed car_command with a per-car
 sequence, in the core and between a real master node and a real controller over DDS."""
 
 from __future__ import annotations
@@ -12,15 +12,10 @@ from pathlib import Path
 
 import pytest
 
+from sats_car_ros.alarms import ALARM_COMMAND_REJECTED
+from sats_car_ros.auth import CommandSigner, CommandVerifier, load_key, parse_tag
 from sats_car_ros.control import Mode
 from sats_car_ros.controller import CarController
-from sats_car_ros.integrity import (
-    ALARM_COMMAND_REJECTED,
-    CommandSigner,
-    CommandVerifier,
-    load_key,
-    parse_tag,
-)
 from sats_car_ros.params import ControllerConfig
 
 KEY = b"0123456789abcdef-test-key"

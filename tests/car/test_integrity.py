@@ -1,4 +1,4 @@
-"""Range integrity (sats_car_ros.integrity): plausibility, the lidar-camera cross-check and the
+"""Range integrity (sats_car_ros.range_checks): plausibility, the lidar-camera cross-check and the
 fallback to camera ranging, against hand-made sequences at the 10 Hz high-level rate."""
 
 from __future__ import annotations
@@ -7,19 +7,21 @@ import math
 
 import pytest
 
-from sats_car_ros.control import Mode
-from sats_car_ros.controller import CarController, RangeSource
-from sats_car_ros.integrity import (
+from sats_car_ros.alarms import (
     ALARM_CAMERA_LOST,
     ALARM_LIDAR_CAMERA_MISMATCH,
     ALARM_LIDAR_IMPLAUSIBLE,
+)
+from sats_car_ros.control import Mode
+from sats_car_ros.controller import CarController, RangeSource
+from sats_car_ros.params import ControllerConfig
+from sats_car_ros.range_checks import (
     CameraAverager,
     CameraRange,
     IntegrityParams,
     RangeIntegrity,
     Source,
 )
-from sats_car_ros.params import ControllerConfig
 
 DT = 0.1
 

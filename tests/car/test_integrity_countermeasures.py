@@ -1,5 +1,6 @@
 """The blind stop, the false-target rejection, the no-reverse rule and the GPS check
-(sats_car_ros.integrity, in the controller core), driven with exact inputs and times."""
+(range_checks, blind_stop, gps_check, in the controller core), driven with exact inputs
+and times."""
 
 from __future__ import annotations
 
@@ -8,19 +9,13 @@ import math
 import numpy as np
 import pytest
 
+from sats_car_ros.alarms import ALARM_CAMERA_LOST, ALARM_LIDAR_CAMERA_MISMATCH
+from sats_car_ros.blind_stop import BlindStop
 from sats_car_ros.control import Mode
 from sats_car_ros.controller import CarController
-from sats_car_ros.integrity import (
-    ALARM_CAMERA_LOST,
-    ALARM_LIDAR_CAMERA_MISMATCH,
-    BlindStop,
-    GpsCheck,
-    GpsCheckParams,
-    IntegrityParams,
-    block_distances,
-    consistent_block,
-)
+from sats_car_ros.gps_check import GpsCheck, GpsCheckParams
 from sats_car_ros.params import ControllerConfig
+from sats_car_ros.range_checks import IntegrityParams, block_distances, consistent_block
 
 DT = 0.02
 

@@ -1,4 +1,4 @@
-"""Signed ``/master`` (sats_car_ros.integrity.MasterSigner / MasterVerifier): only the station
+"""Signed ``/master`` (sats_car_ros.auth.MasterSigner / MasterVerifier): only the station
 arms, a stop is always obeyed; in the core, and between a real master node, a real controller
 process and a real rogue rclpy publisher over DDS."""
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sats_car_ros.integrity import MasterSigner, MasterVerifier
+from sats_car_ros.auth import MasterSigner, MasterVerifier
 
 KEY = b"0123456789abcdef-master-key"
 

@@ -16,7 +16,7 @@ import pytest
 from sec_testkit import Probe, Spun
 
 from helpers.ros import wait_for
-from sats_car_ros.integrity import default_key_file, ensure_key_file, key_fingerprint, load_key
+from sats_car_ros.auth import default_key_file, ensure_key_file, key_fingerprint, load_key
 from sats_launch import keys
 
 DEPLOYMENT = Path(__file__).resolve().parents[1] / "deployment"

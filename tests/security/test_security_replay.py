@@ -18,14 +18,8 @@ import pytest
 from sec_testkit import KEY, Probe, Spun, controller, key_file, stop
 
 from helpers.ros import wait_for
+from sats_car_ros.auth import CommandSigner, CommandVerifier, MasterSigner, MasterVerifier, read_tag
 from sats_car_ros.control import Mode
-from sats_car_ros.integrity import (
-    CommandSigner,
-    CommandVerifier,
-    MasterSigner,
-    MasterVerifier,
-    read_tag,
-)
 
 S = 1_000_000_000  # ns per second
 

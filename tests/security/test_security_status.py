@@ -19,7 +19,7 @@ import pytest
 from sec_testkit import KEY, Probe, Spun, clean_env, controller, key_file, stop
 
 from helpers.ros import wait_for
-from sats_car_ros.integrity import StatusSigner, StatusVerifier
+from sats_car_ros.auth import StatusSigner, StatusVerifier
 from sats_car_ros.station import Fleet
 
 FIELDS: dict[str, Any] = {
