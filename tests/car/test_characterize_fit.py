@@ -1,4 +1,4 @@
-"""Motor characterisation's fitting core (sats_car_ros.characterize): it recovers the motor
+"""Motor characterisation's fitting core (sats_car_ros.motor_fit, car_yaml): it recovers the motor
 model's a, b and deadband from the PWM step programme, and writes them into a car YAML."""
 
 from __future__ import annotations
@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from sats_car_ros.characterize import (
+from sats_car_ros.car_yaml import update_car_yaml
+from sats_car_ros.motor import MotorParams
+from sats_car_ros.motor_fit import (
     ORIGINAL_LEFT,
     ORIGINAL_RIGHT,
     YAML_KEYS,
@@ -23,9 +25,7 @@ from sats_car_ros.characterize import (
     sample_times,
     segments,
     simulate_programme,
-    update_car_yaml,
 )
-from sats_car_ros.motor import MotorParams
 
 # The thesis' Matlab simulator (Appendix C): a = diag(−2.7, −2.6), b = diag(0.8, 0.77),
 # deadband [0.13, 0.14]: two different wheels, so a swapped left/right would show.

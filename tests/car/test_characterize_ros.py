@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from sats_car_ros.characterize import make_idle_command, make_pwm_command
+from sats_car_ros.characterize_car import make_idle_command, make_pwm_command
 from sats_car_ros.motor import MotorParams
 
 TIMEOUT_S = 120
