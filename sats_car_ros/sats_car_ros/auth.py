@@ -20,7 +20,7 @@ import math
 import os
 import secrets
 import struct
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -476,12 +476,6 @@ class AuditVerifier(_Verifier):
             self.last_rejected_s, self.last_reason = now_s, "old_session"
             return False
         return self._check(sig if isinstance(sig, str) else "", audit_body(entry), now_s)
-
-
-def command_fields(values: Sequence[tuple[str, Any]]) -> dict[str, Any]:
-    """``{field: value}`` restricted to the signed CarCommand fields."""
-    names = {n for n, _ in COMMAND_FIELDS}
-    return {k: v for k, v in values if k in names}
 
 
 # /master authentication --------------------------------------------------------------------

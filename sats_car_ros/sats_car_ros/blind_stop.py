@@ -26,7 +26,6 @@ class BlindStop:
         self.engaged = False
         self.reason = ""
         self.engaged_s = math.nan
-        self.count = 0
         self.reset()
 
     def reset(self) -> None:
@@ -57,7 +56,6 @@ class BlindStop:
             reason = "bearing lost"
         if reason:
             self.engaged, self.reason, self.engaged_s = True, reason, now_s
-            self.count += 1
         return self.engaged
 
     def speed(self, current_mps: float, dt_s: float) -> float:

@@ -13,7 +13,7 @@ the tests all call the same code.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 # Below this set-point speed the wheel controller stops the motor instead of regulating
 # (the original's 0.05 m/s): an ESC cannot hold a crawl, and the PI would wind up against it.
@@ -232,4 +232,3 @@ class TickOutput:
     pwm_out_l: float = 0.0  # what is written: compensated, clamped, neutral when not allowed
     pwm_out_r: float = 0.0
     high_level_ran: bool = False
-    extras: dict[str, float] = field(default_factory=dict)

@@ -50,7 +50,6 @@ class GpsCheck:
     def __init__(self, params: GpsCheckParams) -> None:
         self.params = params
         self.trusted = True
-        self.episodes = 0
         self._origin: tuple[float, float] | None = None
         self._m_lon = self.EARTH_M_PER_DEG
         self._est: tuple[float, float] = (0.0, 0.0)  # north, east metres from the origin
@@ -115,7 +114,6 @@ class GpsCheck:
         alarm = jump or drift
         if alarm:
             if self.trusted:
-                self.episodes += 1
                 self._untrusted_since = now_s
             self.trusted = False
             self._agree_since = math.nan

@@ -79,7 +79,6 @@ class MasterState:
     master_on: bool = False
     _arm_challenge: str | None = None
     _arm_requested_s: float = -math.inf
-    arm_pulses: int = 0  # completed arms: each publishes off then on, a re-arm for every car
 
     def estop(self) -> None:
         self.master_on = False
@@ -101,7 +100,6 @@ class MasterState:
         self._arm_challenge = None
         if ok:
             self.master_on = True
-            self.arm_pulses += 1
         return ok
 
 
@@ -395,9 +393,6 @@ class StringMonitor:
         cutoff = t_s - 2.0 * self.params.window_s
         while q and q[0][0] < cutoff:
             q.popleft()
-
-    def forget(self, car: str) -> None:
-        self._samples.pop(car, None)
 
     def _grid(self, car: str, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         q = self._samples.get(car)

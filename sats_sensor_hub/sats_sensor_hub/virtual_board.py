@@ -248,7 +248,6 @@ class VirtualTivaC:
         self.history: deque[SentFrame] = deque(maxlen=history)
         self.bytes_written = 0
         self.bytes_dropped = 0
-        self.source_errors = 0
         self.last_error: BaseException | None = None
         self._master: int | None = None
         self._slave: int | None = None
@@ -347,7 +346,6 @@ class VirtualTivaC:
                 try:
                     values = self.source(t_s)
                 except Exception as exc:  # the simulator's bug must not stop the board
-                    self.source_errors += 1
                     self.last_error = exc
                     return None
             made = self.generator.make(t_s, values)

@@ -182,10 +182,6 @@ class CameraRanging:
         """:meth:`frame` of plates already in the projector's terms."""
         return self.estimator.estimate(self.projector.project_frame(plates))
 
-    def block_distances(self, e: FrameEstimate) -> list[float]:
-        """Every block's distance from its height, as the controller node derives them."""
-        return [self.estimator.distance(b) for b in e.blocks]
-
 
 class FastSim:
     """One scenario, stepped at the controller rate."""
