@@ -73,10 +73,6 @@ class Module:
     name: str
     path: Path
 
-    @property
-    def package(self) -> str:
-        return top_level(self.name)
-
     def imports(self) -> list[Import]:
         return list(_imports(self))
 
