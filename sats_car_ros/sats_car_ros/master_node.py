@@ -62,6 +62,7 @@ from sats_car_ros.auth import (
     load_key,
 )
 from sats_car_ros.controller_node import COMMAND_QOS, STATUS_QOS
+from sats_car_ros.fleet_watch import FleetWatch, StatusListener
 from sats_car_ros.station import (
     AuditEntry,
     Fleet,
@@ -206,6 +207,10 @@ class MasterNode(Node):
             Trigger, "/station/estop", self._srv_estop, callback_group=self._estop_group
         )
         self._publish_master(self.state.master_on)
+        # Where each car is and what it runs (the page's map and form): its own callback group,
+        # pool and lock, never the e-stop's. Before the
+        # refusal below: declaring its parameter runs the set-parameters callbacks.
+        self.watch = FleetWatch(self, self._car_names)
         # The station's own parameters (use_sim_time, the monitor's) are set when it starts
         # and never from outside: a use_sim_time set by anyone would stop the heartbeat's
         # clock and with it the fleet, while the page still said armed. This callback runs
@@ -405,6 +410,47 @@ class MasterNode(Node):
                 "forged_audit": self.forged_audit,
             }
 
+    # The map, the cars' values, the status stream (FleetWatch) -----------------------------
+
+    def _car_names(self) -> list[str]:
+        with self._lock:
+            return natural_order(self.fleet.cars)
+
+    def map_view(self) -> dict[str, Any]:
+        """Every car placed on the track map (``track_map``), JSON-ready."""
+        return self.watch.view()
+
+    def track(self) -> dict[str, Any] | None:
+        """The map's track outline (metres in the map's frame), or None."""
+        return self.watch.track()
+
+    def add_status_listener(self, listener: StatusListener) -> None:
+        """``listener(car, wall_time_s, fields)`` for every status of every car."""
+        self.watch.add_status_listener(listener)
+
+    def read_cars(
+        self, cars: Iterable[str], timeout_s: float = 3.0
+    ) -> concurrent.futures.Future[dict[str, dict[str, Any]]]:
+        """Each car's controller parameters, read from the car now (at most ``timeout_s``
+        each), with the command this station last sent it (``command``: None when it never
+        sent one; the car then runs the message's defaults or another client's command)."""
+        names = list(cars)
+        with self._lock:
+            commands = {c: dict(self._last_command[c]) if c in self._last_command else None
+                        for c in names}  # fmt: skip
+        read = self.watch.read(names, timeout_s)
+        out: concurrent.futures.Future[dict[str, dict[str, Any]]] = concurrent.futures.Future()
+
+        def done(future: concurrent.futures.Future[dict[str, dict[str, Any]]]) -> None:
+            try:
+                results = future.result()
+            except Exception as err:  # say so rather than leave the page waiting
+                results = {c: {"error": f"{type(err).__name__}: {err}"} for c in names}
+            out.set_result({c: {**results.get(c, {}), "command": commands[c]} for c in names})
+
+        read.add_done_callback(done)
+        return out
+
     # Pushes ---------------------------------------------------------------------------------
 
     def push(
@@ -599,6 +645,7 @@ class MasterNode(Node):
             self.flush_audit()
         self._push_pool.shutdown(wait=False, cancel_futures=True)
         self._car_pool.shutdown(wait=False, cancel_futures=True)
+        self.watch.close()
         super().destroy_node()
 
 

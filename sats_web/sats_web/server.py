@@ -62,6 +62,7 @@ from ament_index_python.packages import get_package_share_directory
 
 from sats_car_ros.station import AuditEntry
 from sats_web import schema, security
+from sats_web.history import StatusHistory
 
 STATIC = Path(__file__).resolve().parent / "static"
 STATIC_TYPES = {
@@ -69,6 +70,7 @@ STATIC_TYPES = {
     "app.js": "text/javascript",
     "verdict.js": "text/javascript",
     "security-banner.js": "text/javascript",
+    "map.js": "text/javascript",
     "style.css": "text/css",
 }
 STATUS_PERIOD_S = 0.1  # the page's live status: 10 Hz
@@ -87,6 +89,11 @@ DEFAULT_PORT = 8080
 WRONG_TOKENS_FREE = 5
 BACKOFF_FIRST_S = 1.0
 BACKOFF_MAX_S = 60.0
+READ_CARS_TIMEOUT_S = (
+    3.0  # per car, in parallel: a car that does not answer is named, not waited for
+)
+MAX_READS_IN_FLIGHT = 2  # GET /api/cars at once; more are told to come back (503)
+MAX_READ_CARS = 64
 _PLAIN_HOST = re.compile(r"^[A-Za-z0-9.\-]+(:\d{1,5})?$|^\[[0-9A-Fa-f:.]+\](:\d{1,5})?$")
 
 
@@ -104,6 +111,14 @@ class MasterApi(Protocol):
     def add_audit_listener(self, listener: Callable[[list[AuditEntry]], None]) -> None: ...
     def log(self, who: str, operation: str, detail: str, ok: bool) -> AuditEntry: ...
     def record_refused(self, who: str, operation: str, reason: str) -> AuditEntry: ...
+    def map_view(self) -> dict[str, Any]: ...
+    def track(self) -> dict[str, Any] | None: ...
+    def add_status_listener(
+        self, listener: Callable[[str, float, Mapping[str, Any]], None]
+    ) -> None: ...
+    def read_cars(
+        self, cars: Iterable[str], timeout_s: float = ...
+    ) -> concurrent.futures.Future[dict[str, dict[str, Any]]]: ...
 
 
 @dataclass(eq=False)
@@ -253,6 +268,9 @@ class Station:
         # Wrong tokens in a row, station-wide, and until when every token is refused.
         self._wrong_tokens = 0
         self._token_blocked_until = -math.inf
+        # The last 10 minutes of every car's status, for a page that opens late (history.py).
+        self.history = StatusHistory()
+        self._reads_in_flight = 0
         self.app = web.Application(middlewares=[self._guard], client_max_size=MAX_MESSAGE_BYTES)
         self.app.router.add_get("/", self._index)
         self.app.router.add_get("/static/{name}", self._static)
@@ -261,6 +279,9 @@ class Station:
         self.app.router.add_get("/api/status", self._api_status)
         self.app.router.add_post("/api/estop", self._api_estop)
         self.app.router.add_get("/ws", self._ws)
+        self.app.router.add_get("/api/track", self._api_track)
+        self.app.router.add_get("/api/history", self._api_history)
+        self.app.router.add_get("/api/cars", self._api_cars)
         self.app.on_startup.append(self._on_startup)
         self.app.on_shutdown.append(self._on_shutdown)
 
@@ -269,6 +290,7 @@ class Station:
     async def _on_startup(self, app: web.Application) -> None:
         self._loop = asyncio.get_running_loop()
         self.master.add_audit_listener(self._audit_from_any_thread)
+        self.master.add_status_listener(self.history.add)
         self._spawn(self._status_loop())
 
     async def _on_shutdown(self, app: web.Application) -> None:
@@ -341,12 +363,54 @@ class Station:
         """The master's snapshot as JSON, made at most once per status period."""
         loop = asyncio.get_running_loop()
         if loop.time() - self._snapshot_at >= STATUS_PERIOD_S * 0.9 or not self._snapshot_text:
-            self._snapshot_text = dumps(self.master.snapshot())
+            self._snapshot_text = dumps({**self.master.snapshot(), "map": self.master.map_view()})
             self._snapshot_at = loop.time()
         return self._snapshot_text
 
     async def _api_status(self, request: web.Request) -> web.Response:
         return web.Response(text=self._snapshot(), content_type="application/json")
+
+    # The map, the history, the cars' values (read-only, like /api/status) ------------------
+
+    async def _api_track(self, request: web.Request) -> web.Response:
+        """The map's track outline, metres in the map's frame; ``null`` when there is none."""
+        return web.Response(text=dumps(self.master.track()), content_type="application/json")
+
+    async def _api_history(self, request: web.Request) -> web.Response:
+        """The last 10 minutes of every car's status, binary (``history.py``)."""
+        # In a worker thread: a few milliseconds of copying stay off the loop (the e-stop's).
+        body = await asyncio.get_running_loop().run_in_executor(
+            None, self.history.encode, time.time()
+        )
+        return web.Response(body=body, content_type="application/octet-stream")
+
+    async def _api_cars(self, request: web.Request) -> web.Response:
+        """``?cars=bb1,bb2``: each car's controller parameters, read from the car now, and the
+        command this station last sent it. A car that does not answer within
+        ``READ_CARS_TIMEOUT_S`` is named with its error; the e-stop never waits for any of it
+        (the reads run in the watch's own pool, this handler only awaits them)."""
+        names = [n for n in request.query.get("cars", "").split(",") if n]
+        try:
+            cars = security.parse_cars(names)
+        except ValueError as err:
+            return web.json_response({"error": str(err)}, status=400)
+        if not isinstance(cars, list) or not 0 < len(cars) <= MAX_READ_CARS:
+            return web.json_response({"error": f"name 1 to {MAX_READ_CARS} cars"}, status=400)
+        if self._reads_in_flight >= MAX_READS_IN_FLIGHT:
+            return web.json_response({"error": "busy: try again"}, status=503)
+        self._reads_in_flight += 1
+        try:
+            future = self.master.read_cars(cars, READ_CARS_TIMEOUT_S)
+            results = await asyncio.wait_for(
+                asyncio.wrap_future(future), READ_CARS_TIMEOUT_S * 2 + 1.0
+            )
+        except (asyncio.TimeoutError, RuntimeError) as err:
+            return web.json_response({"error": f"read failed: {err!r}"}, status=504)
+        finally:
+            self._reads_in_flight -= 1
+        return web.Response(
+            text=dumps({"time_s": time.time(), "cars": results}), content_type="application/json"
+        )
 
     # E-stop over HTTP -----------------------------------------------------------------------
 
