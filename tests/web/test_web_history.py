@@ -46,7 +46,7 @@ def test_a_reloaded_page_shows_the_history_at_once(fleet: Fleet, page: Any, tmp_
     open_station(page, fleet, TOKEN)
     page.reload()
     loaded_at = page.evaluate("performance.now()")
-    page.wait_for_function("window.satsStation.state.historyLoaded !== null")
+    page.wait_for_function("() => window.satsStation.state.historyLoaded !== null")
     page.wait_for_selector(f"#plots canvas[data-car='{CARS[-1]}'][data-points]")
     took_ms = page.evaluate("performance.now()") - loaded_at
     station = station_history(fleet)
@@ -93,7 +93,9 @@ def test_a_reloaded_page_shows_the_history_at_once(fleet: Fleet, page: Any, tmp_
     text = Path(got.value.path()).read_text()
     table = list(csv.DictReader(io.StringIO(text)))
     assert {r["car"] for r in table} == {CARS[0]}
-    assert len(table) >= 250
+    # Every sample the station gave it, and what came live since.
+    loaded = page.evaluate("(car) => window.satsStation.state.historyLoaded.counts[car]", CARS[0])
+    assert len(table) >= loaded >= 200
     assert float(table[0]["time_s"]) == pytest.approx(station[CARS[0]]["t"][0], abs=1e-3)
     assert float(table[0]["speed_mps"]) == pytest.approx(
         station[CARS[0]]["values"][0, FIELDS.index("speed")], abs=1e-3

@@ -234,7 +234,7 @@ def test_the_truth_toggle_and_the_path_error_sources(sil_page: tuple[Sil, Truth,
         g["shown"] for g in markers(page, "#map g[data-truth-car]")
     )
     page.check("#map-truth")
-    page.wait_for_function("document.querySelectorAll('#map g[data-truth-car]').length === 3")
+    page.wait_for_function("() => document.querySelectorAll('#map g[data-truth-car]').length === 3")
     frame = page.evaluate("fetch('/api/track').then((r) => r.json()).then((t) => t.frame)")
     ghosts = markers(page, "#map g[data-truth-car]")
     checked = 0

@@ -54,7 +54,7 @@ def test_a_phone_has_the_estop_in_reach_everywhere(fleet: Fleet, phone: Any) -> 
     from playwright.sync_api import expect
 
     open_station(phone, fleet, TOKEN)
-    phone.wait_for_function("window.satsStation.state.statusCount > 3")
+    phone.wait_for_function("() => window.satsStation.state.statusCount > 3")
     width = phone.evaluate("document.documentElement.scrollWidth")
     assert width <= WIDTH, f"the page is {width} px wide on a {WIDTH} px screen"
     box = in_view(phone, "#estop")
