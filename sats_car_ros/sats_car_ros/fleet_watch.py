@@ -1,9 +1,15 @@
 """What the station watches of each car besides its status: where it is, and what it runs.
 
 ``FleetWatch`` rides on the master node (``MasterNode.watch``) and, for every car the master
-has discovered, subscribes to its ``gps`` (the GPS/INS fixes), its ``sim/truth`` (only in the
-software in the loop) and its ``status``, and feeds the track map (``track_map.FleetMap``) and
-the station's status listeners (the web server's history). It reads the cars' parameters
+has discovered, subscribes to its ``gps`` (the GPS/INS fixes) and its ``sim/truth`` (only in
+the software in the loop), and feeds the track map (``track_map.FleetMap``). A car's
+``status`` comes from the master's own subscription (``on_status``, called after the master
+checked the status' signature): one reader per car, so the map and the station's status
+listeners (the web server's history) get every status the station shows and nothing it
+refused. (With a reader of its own, created up to a watch period after the master's and
+volatile, the history began later than what the page had shown live, and an alarm raised in
+between came back after a reload as "on since before"; and a forged status the master
+refused went into the history and the map.) It reads the cars' parameters
 through their parameter services, in its own small pool with a timeout per car, and follows
 later changes on ``/parameter_events``, so that the map knows which car steers on GPS
 (``gps_mode``) and the track the leader follows (its ``path_file``; or the master's
@@ -42,7 +48,6 @@ READ_TIMEOUT_S = 3.0
 READ_WORKERS = 4
 MAP_PARAMETERS = ("gps_mode", "path_file")
 PARAMETER_NAMES = tuple(spec.name for spec in SPECS)
-STATUS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 PARAMETER_EVENTS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 StatusListener = Callable[[str, float, Mapping[str, Any]], None]
@@ -144,9 +149,6 @@ class FleetWatch:
                 GpsData, f"/{car}/sim/truth", self._on_truth(car), qos_profile_sensor_data,
                 callback_group=g,
             ),
-            self.node.create_subscription(
-                CarStatus, f"/{car}/status", self._on_status(car), STATUS_QOS, callback_group=g
-            ),
         ]  # fmt: skip
 
     def _on_fix(self, car: str) -> Callable[[GpsData], None]:
@@ -167,26 +169,26 @@ class FleetWatch:
 
         return on_truth
 
-    def _on_status(self, car: str) -> Callable[[CarStatus], None]:
-        def on_status(msg: CarStatus) -> None:
-            with self._lock:
-                self.map.add_status(car, _stamp_s(msg), msg.speed, msg.distance, time.monotonic())
-            fields = {
-                "speed": msg.speed,
-                "distance": msg.distance,
-                "path_error": msg.path_error,
-                "command_velocity": msg.command_velocity,
-                "armed": msg.armed,
-                "stopped": msg.stopped,
-                "stop_reason": msg.stop_reason,
-                "alarms": msg.alarms,
-            }
-            wall = time.time()
-            for listener in list(self._listeners):
-                with contextlib.suppress(Exception):  # a listener's bug is not the fleet's
-                    listener(car, wall, fields)
-
-        return on_status
+    def on_status(self, car: str, msg: CarStatus) -> None:
+        """One ``status`` of ``car`` that the master took (its signature checked): into the
+        map and to every status listener. Called from the master's status callback, outside
+        the master's locks."""
+        with self._lock:
+            self.map.add_status(car, _stamp_s(msg), msg.speed, msg.distance, time.monotonic())
+        fields = {
+            "speed": msg.speed,
+            "distance": msg.distance,
+            "path_error": msg.path_error,
+            "command_velocity": msg.command_velocity,
+            "armed": msg.armed,
+            "stopped": msg.stopped,
+            "stop_reason": msg.stop_reason,
+            "alarms": msg.alarms,
+        }
+        wall = time.time()
+        for listener in list(self._listeners):
+            with contextlib.suppress(Exception):  # a listener's bug is not the fleet's
+                listener(car, wall, fields)
 
     # Parameters -----------------------------------------------------------------------------
 

@@ -329,8 +329,13 @@ class MasterNode(Node):
                     self.fleet.refuse_status(car, verifier.last_reason, now)
                     return
                 self.fleet.update_status(car, fields, now)
-                if self.fleet.real(car):
+                real = self.fleet.real(car)
+                if real:
                     self.monitor.add(car, now, msg.speed, msg.distance)
+            # The map and the history from this same reader, after the check: they hold
+            # every status the page was shown, from the first, and none that was refused.
+            if real:
+                self.watch.on_status(car, msg)
 
         return on_status
 

@@ -5,9 +5,13 @@ executor thread); a page fetches ``encode()`` over ``GET /api/history`` when it 
 its plots are full at once after a reload. Bounded whatever the cars send:
 
 * per car, one preallocated ring of ``CAPACITY`` samples: a float64 time and ``FIELDS`` as
-  float32 (40 bytes a sample); a status is kept when it comes at least ``MIN_INTERVAL_S``
-  after the last one kept, or when the car's state changed (armed, stopped, reason, alarms),
-  so the 10 Hz stream and its on-change extras fit 10 minutes;
+  float32 (40 bytes a sample); a status is kept when the car's state changed (armed, stopped,
+  reason, alarms), or while the car keeps to ``1 / MIN_INTERVAL_S`` statuses a second on
+  average (a token bucket of ``BURST`` statuses), so the 10 Hz stream and its on-change
+  extras fit 10 minutes, and a faster stream is thinned to that rate. On average, not
+  status by status: a 10 Hz stream arrives with jitter (0.06 s apart, then 0.14) and after a
+  stall of the station's executor in a burst, and a spacing rule ("0.09 s after the last
+  one kept") dropped one status of every such pair: 238 instead of 250 in 25 s at load 10;
 * at most ``MAX_CARS`` cars (the one heard least recently goes first).
 
 10 minutes of 10 cars is 10 x 8192 x 40 bytes = 3.1 MiB, whatever the rate; the most it can
@@ -47,8 +51,9 @@ FIELDS = (
 )
 STATE_FIELDS = ("armed", "stopped", "stop_reason", "alarms")  # a change is always kept
 WINDOW_S = 600.0
-MIN_INTERVAL_S = 0.09  # the cars publish at 10 Hz; faster statuses are on-change extras
-CAPACITY = 8192  # > 600 s x 10 Hz plus state changes; the time window cuts first
+MIN_INTERVAL_S = 0.09  # the cars publish at 10 Hz: on average no more is kept (plus changes)
+BURST = 20  # statuses kept at once after a stall (2 s of a 10 Hz stream)
+CAPACITY = 8192  # > 600 s x 11.1 Hz + BURST: the time window cuts first (state changes aside)
 MAX_CARS = 32
 BYTES_PER_SAMPLE = 8 + 4 * len(FIELDS)
 
@@ -64,12 +69,21 @@ class CarHistory:
         self.count = 0
         self.last_kept_s = -math.inf
         self.last_state: tuple[float, ...] = ()
+        self.tokens = float(BURST)
+        self.tokens_s = -math.inf  # when the bucket was last filled
 
     def add(self, t_s: float, row: list[float], state: tuple[float, ...]) -> bool:
-        if t_s - self.last_kept_s < MIN_INTERVAL_S and state == self.last_state:
-            return False
         if self.count and t_s < self.t[(self.start + self.count - 1) % self.capacity]:
             return False  # the wall clock went back: keep the series monotonic
+        if math.isfinite(self.tokens_s):
+            self.tokens = min(float(BURST), self.tokens + (t_s - self.tokens_s) / MIN_INTERVAL_S)
+        self.tokens_s = t_s
+        if state == self.last_state:
+            if self.tokens < 1.0:
+                return False
+            self.tokens -= 1.0
+        else:  # a change of state is always kept, and counts against the rate when it can
+            self.tokens = max(0.0, self.tokens - 1.0)
         i = (self.start + self.count) % self.capacity
         if self.count == self.capacity:
             self.start = (self.start + 1) % self.capacity

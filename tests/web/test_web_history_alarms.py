@@ -4,6 +4,12 @@ A master node and the page in this process (as ``sats-sim run`` hosts them) and 
 ``controller`` in ``/bb5`` standing in for a car: it raises ``camera lost`` at a known wall
 time and holds it. The page shows the alarm with that time; reloaded, it still does (from the
 station's history, not from what it saw itself); and once the alarm clears, its last episode.
+
+The car's one status before the alarm is a single message (latched, as a car's status is),
+the sharpest form of "the history holds every status the page was shown": a history fed by a
+reader of its own, created after the master's and volatile, never got that one (nor, in the
+clean-clone suite, the first second of a car's statuses under load), and the reloaded page
+said "on since before" of an alarm the station had seen raised.
 """
 
 from __future__ import annotations
@@ -20,8 +26,8 @@ pytestmark = pytest.mark.dds
 
 
 class AlarmingCar:
-    """A node named ``controller`` in ``/bb5``: a car's status at 10 Hz, its camera-lost alarm
-    set at will."""
+    """A node named ``controller`` in ``/bb5``: one status without alarms when it starts, then
+    (``streaming``) its status at 10 Hz with the camera-lost alarm set at will."""
 
     def __init__(self, context: Any) -> None:
         import rclpy
@@ -34,7 +40,13 @@ class AlarmingCar:
         self._bit = CarStatus.ALARM_CAMERA_LOST
         self._msg = CarStatus
         self.alarm = False
-        self.node.create_timer(0.1, self._publish)
+        self.streaming = False
+        self._publish()
+        self.node.create_timer(0.1, self._tick)
+
+    def _tick(self) -> None:
+        if self.streaming:
+            self._publish()
 
     def _publish(self) -> None:
         s = self._msg(armed=True, latched=False, stopped=False, speed=1.0, distance=1.2)
@@ -68,10 +80,11 @@ def test_alarm_raised_at_survives_a_reload(ros_context: Any) -> None:
             page.on("pageerror", lambda err: errors.append(str(err)))
             page.goto(f"{web.url}#token={web.token}")
             cell = page.locator("#cars tbody tr[data-car='bb5'] td.c-alarms")
-            expect(cell).to_have_text("none", timeout=30_000)
-            page.wait_for_timeout(1500)  # some history without the alarm first
+            expect(cell).to_have_text("none", timeout=30_000)  # the one status, seen
+            page.wait_for_timeout(1000)  # the alarm's time apart from the status before it
             alarm["since"] = time.time()
             car.alarm = True
+            car.streaming = True
             chip = cell.locator(".alarm[data-bit='2']")
             expect(chip).to_contain_text("camera lost", timeout=10_000)
             raised = chip.get_attribute("title")
@@ -86,7 +99,7 @@ def test_alarm_raised_at_survives_a_reload(ros_context: Any) -> None:
 
             page.reload()
             chip = page.locator("#cars tbody tr[data-car='bb5'] td.c-alarms .alarm[data-bit='2']")
-            page.wait_for_function("window.satsStation.state.historyLoaded !== null")
+            page.wait_for_function("() => window.satsStation.state.historyLoaded !== null")
             expect(chip).to_have_attribute("title", re.compile("^raised at "), timeout=10_000)
             reloaded = chip.get_attribute("title") or ""
             # From the station's history: raised at the same time, seen (not "on since before").

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sats_web.history import (
+    BURST,
     BYTES_PER_SAMPLE,
     CAPACITY,
     FIELDS,
@@ -56,15 +57,35 @@ def test_older_than_ten_minutes_is_dropped_and_the_ring_is_bounded() -> None:
 def test_fast_statuses_are_thinned_but_every_change_of_state_is_kept() -> None:
     h = StatusHistory()
     t = 100.0
-    for k in range(100):  # 100 Hz for a second, an alarm raised and cleared in between
-        h.add("bb1", t + k * 0.01, status(1.0, alarms=4 if 40 <= k < 43 else 0))
-    (car,) = decode(h.encode(t + 1.0))["cars"]
+    for k in range(1000):  # 100 Hz for 10 s, an alarm raised and cleared in between
+        h.add("bb1", t + k * 0.01, status(1.0, alarms=4 if 400 <= k < 403 else 0))
+    (car,) = decode(h.encode(t + 10.0))["cars"]
     alarms = car["values"][:, FIELDS.index("alarms")]
-    assert 10 <= car["count"] <= 13  # about 10 Hz, plus the alarm's start and end
+    # About 1 / MIN_INTERVAL_S a second (the burst first), plus the alarm's start and end.
+    most = BURST + 10.0 / MIN_INTERVAL_S + 2
+    assert most - 5 <= car["count"] <= most, car["count"]
     assert 4.0 in alarms  # a 30 ms alarm is not thinned away
-    # Between state changes, nothing closer than the minimum interval.
-    steady = np.diff(car["t"])[np.diff(alarms) == 0]
-    assert np.all(steady >= MIN_INTERVAL_S - 1e-6)
+    # Past the first burst, the steady rate is the bucket's.
+    late = car["t"][car["t"] > t + 5.0]
+    assert len(late) == pytest.approx(5.0 / MIN_INTERVAL_S, abs=2)
+
+
+def test_a_jittery_ten_hertz_stream_is_kept_whole() -> None:
+    """A car's 10 Hz as it arrives on a loaded machine: each status up to 40 ms early or late,
+    and twice a stall of the station's executor (1.5 s) that delivers the held statuses at
+    once. Every one is kept (a spacing rule dropped about one in twenty)."""
+    h = StatusHistory()
+    rng = np.random.default_rng(2)
+    t0 = 1000.0
+    arrivals = t0 + np.arange(600) * 0.1 + rng.uniform(-0.04, 0.04, 600)
+    for stall in (200, 400):  # the statuses of 1.5 s arrive together at its end
+        arrivals[stall : stall + 15] = arrivals[stall + 15] - 0.001 * np.arange(15, 0, -1)
+    arrivals = np.maximum.accumulate(arrivals)
+    for k, when in enumerate(arrivals):
+        h.add("bb1", float(when), status(float(k)))
+    (car,) = decode(h.encode(float(arrivals[-1])))["cars"]
+    assert car["count"] == 600
+    assert car["values"][:, FIELDS.index("speed")] == pytest.approx(np.arange(600.0))
 
 
 def test_a_flood_of_car_names_keeps_the_memory_bounded() -> None:
