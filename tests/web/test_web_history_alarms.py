@@ -118,3 +118,42 @@ def test_alarm_raised_at_survives_a_reload(ros_context: Any) -> None:
         executor.shutdown()
         car.node.destroy_node()
         master.destroy_node()
+
+
+def test_a_status_the_station_refuses_is_in_neither_the_history_nor_the_map(
+    ros_context: Any, tmp_path: Any
+) -> None:
+    """With the fleet's key, an unsigned ``/bb5/status`` (anyone on the domain can send one)
+    is refused by the master, and so it is not in what the page's history and map are fed:
+    they take each status from the master's reader, after its check."""
+    from rclpy.executors import MultiThreadedExecutor
+
+    from helpers.ros import wait_for
+    from sats_car_ros.master_node import MasterNode
+
+    key_file = tmp_path / "key"
+    key_file.write_bytes(b"0123456789abcdef-station-key")
+    master = MasterNode(command_key_file=str(key_file), context=ros_context)
+    fed: list[str] = []
+    master.add_status_listener(lambda car, wall, fields: fed.append(car))
+    car = AlarmingCar(ros_context)
+    car.streaming = True
+    executor = MultiThreadedExecutor(num_threads=2, context=ros_context)
+    for node in (master, car.node):
+        executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+
+        def refused() -> int:
+            with master._lock:
+                rec = master.fleet.cars.get("bb5")
+                return sum(rec.refused.values()) if rec is not None else 0
+
+        assert wait_for(lambda: refused() >= 20, 30.0), "the master never refused bb5's status"
+        assert fed == []
+        placed = {c["name"]: c for c in master.map_view()["cars"]}
+        assert "bb5" not in placed or placed["bb5"]["why"] == "no status yet", placed
+    finally:
+        executor.shutdown()
+        car.node.destroy_node()
+        master.destroy_node()
