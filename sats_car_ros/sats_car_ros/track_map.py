@@ -16,12 +16,19 @@ Two ways to place a car, and the page draws them differently:
   1 m of noise per axis to 0.08 m.
 * ``range``: a car without GPS (a follower on a real track) is placed behind the car ahead
   (the one before it in platoon order, bb2 before bb10) by its measured range plus one car
-  length (the range is bumper to bumper), from the car ahead's position carried to the
-  follower's status stamp: where the car ahead was when its wheels were that far short of
-  where they are now (its trail: where the map placed it over the last seconds), since a
-  follower drives where the car ahead drove, not on the path's centre line (the leader
-  wanders off it by its GPS noise); on the path when the car ahead has not driven that far
-  yet (standing still, just started).
+  length (the range is bumper to bumper). The chain is measured from the nearest car ahead
+  placed by GPS (its ``anchor``), by the sum of the ranges and car lengths in between
+  (``back_m``): where the anchor was when its wheels were that far short of where they are
+  at the follower's status stamp (the anchor's trail: where the map placed it over the last
+  seconds), since a follower drives where the car ahead drove, not on the path's centre line
+  (the leader wanders off it by its GPS noise); on the path when the anchor has not driven
+  that far yet (standing still, just started). Each follower's place along the anchor's
+  trail is the mean of its last ``RANGE_SMOOTH_S`` of range placements, each carried forward
+  by the follower's own wheels since (the ranges come from a camera's plate height and
+  jitter by centimetres). Hanging each car on the placement of the car ahead instead, as
+  this map first did, built every follower on the one before it: its errors (the car ahead's
+  trail, its odometry, its range's jitter) added up down the platoon, 0.53 m for the third
+  car under load.
 
 A car with no status, no fix and no car ahead to hang on is not placed, and says why. The
 simulator's truth (``/<car>/sim/truth`` in the SIL) is kept beside, never mixed in.
@@ -53,6 +60,8 @@ MAX_TRAIL = 256  # placements kept per car (10 Hz while a page watches: 25 s)
 TRAIL_STEP_M = 0.05  # a placement this close to the last one adds nothing to the trail
 TRAIL_JUMP_M = 5.0  # a placement this far from the last one starts a new trail
 CAR_LENGTH_M = 0.55  # bumper to bumper (sats_car_ros.station.CAR_LENGTH_M, the sims' cars)
+RANGE_SMOOTH_S = 1.0  # a follower's range placements averaged (carried by its own odometry)
+MAX_RANGE_SAMPLES = 64  # 10 Hz statuses: 6 s, and room to spare; bounded
 
 
 def _circular_mean_deg(angles_deg: FloatArray) -> float:
@@ -148,6 +157,11 @@ class _Car:
     trail: deque[tuple[float, float, float, float]] = field(
         default_factory=lambda: deque(maxlen=MAX_TRAIL)
     )  # (stamp s, east, north, heading deg): where the map placed it
+    odometry_epoch: int = 0  # counts the odometry's restarts (its distances start again)
+    range_samples: deque[tuple[float, float, float]] = field(
+        default_factory=lambda: deque(maxlen=MAX_RANGE_SAMPLES)
+    )  # (stamp s, anchor's wheel distance at its place, own wheel distance), by range
+    range_anchor: tuple[str, int] = ("", 0)  # the anchor and its odometry epoch of the samples
 
 
 @dataclass(frozen=True)
@@ -164,8 +178,11 @@ class Placement:
     arc_m: float = math.nan  # arc length on the track, when there is one
     fixes: int = 0  # fixes averaged (gps)
     behind: str = ""  # the car ahead it hangs on (range)
-    along: str = ""  # "trail" (the car ahead's) or "path" (range)
+    along: str = ""  # "trail" (the anchor's) or "path" (range)
     range_m: float = math.nan
+    anchor: str = ""  # the car placed by GPS the range chain is measured from (range)
+    back_m: float = math.nan  # how far behind the anchor, along its trail: ranges + lengths
+    samples: int = 0  # range placements averaged (range)
     truth: dict[str, float] | None = None
     silent_s: float = 0.0  # wall seconds since its last status (drawn stale beyond 2 s)
 
@@ -185,6 +202,9 @@ class Placement:
             "behind": self.behind,
             "along": self.along,
             "range_m": num(self.range_m),
+            "anchor": self.anchor,
+            "back_m": num(self.back_m),
+            "samples": self.samples,
             "truth": self.truth,
             "silent_s": round(self.silent_s, 1),
             "stale": self.silent_s > STATUS_FRESH_S,
@@ -264,7 +284,9 @@ class FleetMap:
             dt = min(stamp_s - t_prev, 0.5)  # a gap is not integrated at full length
             car.odometry.append((stamp_s, s_prev + 0.5 * (speed + prev_speed) * dt))
         else:
-            car.odometry.clear()  # the first status, or the car's clock went back
+            if car.odometry:  # the car's clock went back: its wheel distances start again
+                car.odometry_epoch += 1
+            car.odometry.clear()
             car.odometry.append((stamp_s, 0.0))
         car.status = (stamp_s, speed, range_m)
 
@@ -283,25 +305,28 @@ class FleetMap:
 
     # Placing --------------------------------------------------------------------------------
 
-    def _distance_since(self, car: _Car, t_from: FloatArray, t_to: float) -> FloatArray:
-        """Wheel distance covered between each of ``t_from`` and ``t_to``, metres."""
+    @staticmethod
+    def _wheels_at(car: _Car, when: FloatArray) -> FloatArray:
+        """The car's wheel distance (metres since its odometry began) at each of ``when``."""
         if len(car.odometry) < 1:
-            return np.zeros_like(t_from)
+            return np.zeros_like(when)
         odo = np.asarray(car.odometry, dtype=np.float64)
         t, s = odo[:, 0], odo[:, 1]
         speed = car.status[1] if car.status is not None else 0.0
+        inside = np.interp(when, t, s)
+        # Before the first sample or after the last: at the nearest end's speed.
+        out: FloatArray = np.where(
+            when < t[0],
+            s[0] - speed * (t[0] - when),
+            np.where(when > t[-1], s[-1] + speed * (when - t[-1]), inside),
+        )
+        return out
 
-        def at(x: FloatArray) -> FloatArray:
-            inside = np.interp(x, t, s)
-            # Before the first sample or after the last: at the nearest end's speed.
-            out: FloatArray = np.where(
-                x < t[0],
-                s[0] - speed * (t[0] - x),
-                np.where(x > t[-1], s[-1] + speed * (x - t[-1]), inside),
-            )
-            return out
-
-        result: FloatArray = at(np.array([t_to]))[0] - at(t_from)
+    def _distance_since(self, car: _Car, t_from: FloatArray, t_to: float) -> FloatArray:
+        """Wheel distance covered between each of ``t_from`` and ``t_to``, metres."""
+        result: FloatArray = self._wheels_at(car, np.array([t_to]))[0] - self._wheels_at(
+            car, t_from
+        )
         return result
 
     def _by_gps(self, name: str, car: _Car) -> Placement | None:
@@ -332,9 +357,9 @@ class FleetMap:
     def _on_trail(
         self, ahead_name: str, ahead: Placement, stamp_s: float, back_m: float
     ) -> tuple[float, float, float] | None:
-        """Where the car ahead was when its wheels were ``back_m`` short of where they are at
-        ``stamp_s`` (its odometry says when, its trail where), with its heading then; None
-        when it has not driven that far since its trail began.
+        """Where the car ahead (the range chain's anchor) was when its wheels were ``back_m``
+        short of where they are at ``stamp_s`` (its odometry says when, its trail where), with
+        its heading then; None when it has not driven that far since its trail began.
 
         By the wheel distance rather than by walking the trail's polyline: the trail is made
         of smoothed fixes, still a few centimetres noisy, and a car standing still leaves a
@@ -362,7 +387,33 @@ class FleetMap:
             float((p0[3] + u * turn) % 360.0),
         )
 
-    def _by_range(self, name: str, car: _Car, ahead_name: str, ahead: Placement) -> Placement:
+    def _smoothed_back(
+        self, car: _Car, anchor_name: str, anchor: _Car, stamp: float, back_m: float
+    ) -> tuple[float, int]:
+        """``back_m`` (this status' ranges) averaged with the follower's range placements of
+        the last ``RANGE_SMOOTH_S``, each carried forward by its own wheels since: (the
+        distance behind the anchor at ``stamp``, samples averaged). A placement is kept as
+        the anchor's wheel distance at the follower's place, so the anchor moving on does
+        not age it."""
+        key = (anchor_name, anchor.odometry_epoch)
+        samples = car.range_samples
+        if car.range_anchor != key:
+            samples.clear()  # another anchor, or its distances started again
+            car.range_anchor = key
+        anchor_now = float(self._wheels_at(anchor, np.array([stamp]))[0])
+        own_now = float(self._wheels_at(car, np.array([stamp]))[0])
+        if samples and stamp < samples[-1][0]:
+            samples.clear()  # the follower's clock went back
+        if not samples or stamp > samples[-1][0]:
+            samples.append((stamp, anchor_now - back_m, own_now))
+        rows = np.asarray(samples, dtype=np.float64)
+        rows = rows[rows[:, 0] >= stamp - RANGE_SMOOTH_S]
+        place = float(np.mean(rows[:, 1] + (own_now - rows[:, 2])))
+        return anchor_now - place, int(rows.shape[0])
+
+    def _by_range(
+        self, name: str, car: _Car, ahead_name: str, ahead: Placement, placed: list[Placement]
+    ) -> Placement:
         def none(why: str) -> Placement:
             return Placement(name, "none", why)
 
@@ -373,32 +424,49 @@ class FleetMap:
             return none("no range to the car ahead")
         if ahead.source == "none":
             return none(f"the car ahead ({ahead_name}) is not placed")
-        back = range_m + self.car_length_m
-        on_trail = self._on_trail(ahead_name, ahead, stamp, back)
+        # From the nearest fix ahead, by the sum of the ranges in between: each follower
+        # carries the anchor's error and the ranges', never the placements of the cars
+        # between.
+        link = range_m + self.car_length_m
+        if ahead.source == "range" and ahead.anchor:
+            anchor_name, back = ahead.anchor, ahead.back_m + link
+        else:
+            anchor_name, back = ahead_name, link
+        anchor = next((p for p in placed if p.name == anchor_name), ahead)
+        anchor_car = self._cars.get(anchor_name)
+        if anchor_car is None:
+            return none(f"the car ahead ({ahead_name}) is not placed")
+        smoothed, samples = self._smoothed_back(car, anchor_name, anchor_car, stamp, back)
+
+        def by_range(
+            east: float, north: float, heading: float, arc: float, along: str
+        ) -> Placement:
+            return Placement(name, "range", "", east, north, heading, stamp, arc,
+                             behind=ahead_name, along=along, range_m=float(range_m),
+                             anchor=anchor_name, back_m=back, samples=samples)  # fmt: skip
+
+        on_trail = self._on_trail(anchor_name, anchor, stamp, smoothed)
         if on_trail is not None:
             east, north, heading = on_trail
             arc = self.track.project(east, north)[0] if self.track is not None else math.nan
-            return Placement(name, "range", "", east, north, heading, stamp, arc,
-                             behind=ahead_name, range_m=float(range_m), along="trail")  # fmt: skip
+            return by_range(east, north, heading, arc, "trail")
         if self.track is None:
             return none("no track to place it on (no path_file, or not on this machine)")
-        if not math.isfinite(ahead.arc_m):
-            return none(f"the car ahead ({ahead_name}) is not on the track")
-        ahead_car = self._cars.get(ahead_name)
-        ahead_speed = ahead_car.status[1] if ahead_car and ahead_car.status else 0.0
-        shift = min(max(stamp - ahead.stamp_s, -MAX_SHIFT_S), MAX_SHIFT_S)
-        # Which way along the path the platoon drives: the car ahead's heading against the
+        if not math.isfinite(anchor.arc_m):
+            return none(f"the car ahead ({anchor_name}) is not on the track")
+        anchor_speed = anchor_car.status[1] if anchor_car.status else 0.0
+        shift = min(max(stamp - anchor.stamp_s, -MAX_SHIFT_S), MAX_SHIFT_S)
+        # Which way along the path the platoon drives: the anchor's heading against the
         # path's at its point (a path driven backwards has a negative lookahead).
-        tangent = self.track.point_at(ahead.arc_m)[2]
-        forward = math.cos(math.radians(ahead.heading_deg - tangent)) >= 0.0
+        tangent = self.track.point_at(anchor.arc_m)[2]
+        forward = math.cos(math.radians(anchor.heading_deg - tangent)) >= 0.0
         sign = 1.0 if forward else -1.0
-        s = ahead.arc_m + sign * (ahead_speed * shift - back)
+        s = anchor.arc_m + sign * (anchor_speed * shift - smoothed)
         east, north, heading = self.track.point_at(s)
         if not forward:
             heading = (heading + 180.0) % 360.0
         arc = s % self.track.length_m if self.track.closed else s
-        return Placement(name, "range", "", east, north, heading, stamp, arc,
-                         behind=ahead_name, range_m=float(range_m), along="path")  # fmt: skip
+        return by_range(east, north, heading, arc, "path")
 
     def _remember_trail(self, name: str, placed: Placement) -> None:
         car = self._cars.get(name)
@@ -439,7 +507,7 @@ class FleetMap:
                 # A leader that does not steer on GPS: a fix is still a fix.
                 placed = self._by_gps(name, car) or Placement(name, "none", "no recent GPS fix")
             else:
-                placed = self._by_range(name, car, order[k - 1], out[k - 1])
+                placed = self._by_range(name, car, order[k - 1], out[k - 1], out)
                 if placed.source == "none":  # cannot hang it on the car ahead: its own fix
                     placed = self._by_gps(name, car) or placed
             truth = self._truth(car, wall_s) if car is not None else None

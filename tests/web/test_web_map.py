@@ -32,6 +32,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from station_fleet import ARTIFACTS, CHROMIUM, CHROMIUM_ARGS
 
@@ -202,7 +203,17 @@ def test_map_positions_against_the_simulators_truth(sil_page: tuple[Sil, Truth, 
     assert wait_for(driving, 120.0, period_s=0.5), markers(page)
     page.wait_for_timeout(3000)  # a full smoothing window at speed
 
+    outline = np.array(track["points"], dtype=float)
+    tangents = np.roll(outline, -1, axis=0) - np.roll(outline, 1, axis=0)
+    tangents /= np.maximum(np.hypot(tangents[:, 0], tangents[:, 1]), 1e-9)[:, None]
+
+    def along(e: float, n: float, de: float, dn: float) -> float:
+        """The error's part along the track (the rest is across it), at the true point."""
+        i = int(np.argmin((outline[:, 0] - e) ** 2 + (outline[:, 1] - n) ** 2))
+        return float(de * tangents[i, 0] + dn * tangents[i, 1])
+
     errors: dict[str, list[float]] = {c: [] for c in CARS}
+    alongs: dict[str, list[float]] = {c: [] for c in CARS}
     skipped = 0
     deadline = time.monotonic() + OBSERVE_S
     while time.monotonic() < deadline:
@@ -214,9 +225,19 @@ def test_map_positions_against_the_simulators_truth(sil_page: tuple[Sil, Truth, 
                 continue
             e, n = local(*where)
             errors[m["name"]].append(math.hypot(m["x"] - e, m["y"] - n))
+            alongs[m["name"]].append(along(e, n, m["x"] - e, m["y"] - n))
         page.wait_for_timeout(400)
-    summary = {c: (round(max(v), 3), round(sum(v) / len(v), 3)) for c, v in errors.items() if v}
-    print("map error vs truth (m), max/mean:", summary)
+    summary = {
+        c: (round(max(v), 3), round(float(np.mean(v)), 3), round(float(np.percentile(v, 95)), 3))
+        for c, v in errors.items()
+        if v
+    }
+    print("map error vs truth (m), max/mean/p95:", summary)
+    print(
+        "of which along the track (m), min/mean/max:",
+        {c: (round(min(v), 3), round(float(np.mean(v)), 3), round(max(v), 3))
+         for c, v in alongs.items() if v},
+    )  # fmt: skip
     for car, errs in errors.items():
         assert len(errs) >= 20, (car, len(errs), skipped)
         assert max(errs) <= BOUND_M, (car, sorted(errs)[-5:])

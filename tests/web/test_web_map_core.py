@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -248,3 +249,55 @@ def test_the_truth_is_kept_beside_never_mixed_in(path: GeoPath) -> None:
     assert p.truth is not None and p.truth["x"] == pytest.approx(e, abs=1e-3)
     assert p.truth["path_error_m"] == pytest.approx(3.0, abs=0.05)
     assert fmap.place(["bb1"], 5.0)[0].truth is None  # stale after 2 s
+
+
+@pytest.mark.parametrize("page_hz", [10.0, 2.5])
+def test_a_platoon_of_four_by_range_carries_the_leaders_error_not_a_sum(
+    path: GeoPath, page_hz: float
+) -> None:
+    """bb1 on GPS, bb2-bb4 by range (5 cm of jitter each, the camera's plate height), their
+    statuses at their own instants, the page asking at 10 Hz or, loaded, 2.5 Hz, while the
+    platoon speeds up and slows down through a curve. Each follower is placed from bb1's fix
+    by the sum of the ranges ahead of it, each range smoothed by the follower's own wheels:
+    the last car is no further off than the first follower (hung each on the car ahead, the
+    errors of the cars between added up: 0.53 m for the third car of the SIL under load)."""
+    g = TrackGeometry(path)
+    fmap = FleetMap()
+    fmap.set_track(path)
+    cars = ("bb1", "bb2", "bb3", "bb4")
+    for c in cars:
+        fmap.set_gps_mode(c, c == "bb1")
+    rng = np.random.default_rng(7)
+    gap = 1.0
+    t = np.arange(0.0, 40.0, 0.02)
+    speed = lambda x: min(2.0, 0.5 * x) * (1.0 + 0.15 * math.sin(0.4 * x))  # noqa: E731
+    poses = {c: drive(g, 320.0 - k * (gap + CAR_LENGTH_M), speed, t) for k, c in enumerate(cars)}
+    speeds = np.array([speed(x) for x in t])
+    late = {c: 2 * k for k, c in enumerate(cars)}  # steps (20 ms) after bb1's status
+    every = round(50 / page_hz)
+    errors: dict[str, list[float]] = {c: [] for c in cars}
+    placed: list[Any] = []
+    for k, stamp in enumerate(t):
+        e, n, heading = poses["bb1"][k]
+        lat, lon = to_latlon(g, e + rng.standard_normal(), n + rng.standard_normal())
+        fmap.add_fix("bb1", float(stamp), lat, lon, heading + rng.standard_normal())
+        for c in cars:
+            if (k - late[c]) % 5 == 0 and k >= late[c]:
+                wheels = float(speeds[k]) + 0.02 * rng.standard_normal()
+                r = gap + 0.05 * rng.standard_normal() if c != "bb1" else 8.0
+                fmap.add_status(c, float(stamp), wheels, r, wall_s=float(stamp))
+        if k % every == 0 and stamp >= 8.0:
+            placed = fmap.place(list(cars), wall_s=float(stamp))
+            for p in placed:
+                j = round(p.stamp_s / 0.02)
+                te, tn, _ = poses[p.name][j]
+                errors[p.name].append(math.hypot(p.east_m - te, p.north_m - tn))
+    assert [p.source for p in placed] == ["gps", "range", "range", "range"]
+    assert [p.anchor for p in placed[1:]] == ["bb1"] * 3
+    assert [p.along for p in placed[1:]] == ["trail"] * 3
+    assert placed[3].back_m == pytest.approx(3 * (gap + CAR_LENGTH_M), abs=0.3)
+    assert min(p.samples for p in placed[1:]) >= (3 if page_hz < 5 else 8)
+    worst = {c: max(v) for c, v in errors.items()}
+    mean = {c: float(np.mean(v)) for c, v in errors.items()}
+    assert max(worst.values()) < 0.4, worst
+    assert mean["bb4"] < mean["bb2"] + 0.03 and mean["bb4"] < 0.15, mean

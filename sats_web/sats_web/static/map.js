@@ -233,7 +233,10 @@
     const text = (c) => {
       let t;
       if (c.source === 'gps') t = `GPS, ${c.fixes} fixes over 3 s`;
-      else if (c.source === 'range') t = `by range: ${fmt(c.range_m)} m behind ${c.behind}, ${c.along === 'trail' ? 'on its trail' : 'on the path'} (not a fix)`;
+      else if (c.source === 'range') {
+        const from = c.anchor && c.anchor !== c.behind ? `, ${fmt(c.back_m)} m behind ${c.anchor}'s fix` : '';
+        t = `by range: ${fmt(c.range_m)} m behind ${c.behind}${from}, ${c.along === 'trail' ? `on ${c.anchor || c.behind}'s trail` : 'on the path'} (not a fix)`;
+      }
       else t = 'not placed: ' + c.why;
       if (c.stale) t += ` · silent for ${Math.round(c.silent_s)} s: where it was last`;
       if (showTruth && c.truth && c.x !== null) {
