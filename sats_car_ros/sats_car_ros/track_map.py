@@ -224,6 +224,8 @@ class FleetMap:
         self.track_error = ""
         self._frame: LocalFrame | None = None
         self._cars: dict[str, _Car] = {}
+        self._odometry_arrays: dict[int, FloatArray] = {}  # within one ``place``
+        self._trail_arrays: dict[str, tuple[FloatArray, FloatArray]] = {}  # within one too
 
     # Inputs ---------------------------------------------------------------------------------
 
@@ -305,12 +307,13 @@ class FleetMap:
 
     # Placing --------------------------------------------------------------------------------
 
-    @staticmethod
-    def _wheels_at(car: _Car, when: FloatArray) -> FloatArray:
+    def _wheels_at(self, car: _Car, when: FloatArray) -> FloatArray:
         """The car's wheel distance (metres since its odometry began) at each of ``when``."""
         if len(car.odometry) < 1:
             return np.zeros_like(when)
-        odo = np.asarray(car.odometry, dtype=np.float64)
+        odo = self._odometry_arrays.get(id(car))
+        if odo is None:  # once per car and ``place``: the odometry does not change within
+            odo = self._odometry_arrays[id(car)] = np.asarray(car.odometry, dtype=np.float64)
         t, s = odo[:, 0], odo[:, 1]
         speed = car.status[1] if car.status is not None else 0.0
         inside = np.interp(when, t, s)
@@ -367,12 +370,17 @@ class FleetMap:
         car = self._cars.get(ahead_name)
         if car is None or not car.trail:
             return None
-        points = np.asarray(
-            [*car.trail, (ahead.stamp_s, ahead.east_m, ahead.north_m, ahead.heading_deg)],
-            dtype=np.float64,
-        )
-        points = points[np.argsort(points[:, 0], kind="stable")]
-        ahead_by = self._distance_since(car, points[:, 0], stamp_s)  # falls as t grows
+        cached = self._trail_arrays.get(ahead_name)
+        if cached is None:  # once per anchor and ``place``, whatever hangs on it
+            points = np.asarray(
+                [*car.trail, (ahead.stamp_s, ahead.east_m, ahead.north_m, ahead.heading_deg)],
+                dtype=np.float64,
+            )
+            points = points[np.argsort(points[:, 0], kind="stable")]
+            cached = self._trail_arrays[ahead_name] = (points, self._wheels_at(car, points[:, 0]))
+        points, wheels = cached
+        # Falls as t grows.
+        ahead_by = self._wheels_at(car, np.array([stamp_s]))[0] - wheels
         behind = np.flatnonzero(ahead_by >= back_m)
         if not behind.size or behind[-1] == points.shape[0] - 1:
             return None
@@ -494,6 +502,7 @@ class FleetMap:
 
     def place(self, order: list[str], wall_s: float) -> list[Placement]:
         """Every car of ``order`` (platoon order, leader first), placed."""
+        self._odometry_arrays, self._trail_arrays = {}, {}
         out: list[Placement] = []
         for k, name in enumerate(order):
             car = self._cars.get(name)
@@ -516,6 +525,7 @@ class FleetMap:
         # After placing every car: a follower walks the trail its car ahead had before now.
         for placed in out:
             self._remember_trail(placed.name, placed)
+        self._odometry_arrays, self._trail_arrays = {}, {}
         return out
 
     def view(self, order: list[str], wall_s: float) -> dict[str, Any]:
