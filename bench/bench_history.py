@@ -25,8 +25,8 @@ import tracemalloc
 import numpy as np
 
 from sats_car_ros.path import GeoPath
+from sats_car_ros.track import default_track_file
 from sats_car_ros.track_map import FleetMap, TrackGeometry
-from sats_sim.track import default_track_file
 from sats_web.history import FIELDS, StatusHistory
 
 

@@ -35,6 +35,7 @@ NODE_MODULES = frozenset(
     {
         "sats_car_ros.controller_node",
         "sats_car_ros.master_node",
+        "sats_car_ros.fleet_watch",
         "sats_car_ros.runtime",
         "sats_car_ros.stop_request",
         "sats_car_ros.characterize_car",

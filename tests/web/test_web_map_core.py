@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from sats_car_ros.path import GeoPath
+from sats_car_ros.track import default_track_file
 from sats_car_ros.track_map import CAR_LENGTH_M, FleetMap, TrackGeometry
-from sats_sim.track import default_track_file
 
 
 @pytest.fixture(scope="module")
