@@ -186,6 +186,55 @@ def offset(geometry: TrackGeometry, pose: np.ndarray, right_m: float) -> np.ndar
     return np.array(out)
 
 
+def wandering(geometry: TrackGeometry, s0: float, t: np.ndarray) -> np.ndarray:
+    """(east, north, heading of travel) at 2 m/s along the path from ``s0``, swinging up to
+    0.4 m either side of it every 12 s (a path-following car's error on its GPS)."""
+    centre = drive(geometry, s0, lambda x: 2.0, t)
+    right = 0.4 * np.sin(2.0 * math.pi * t / 12.0)
+    moved = np.array(
+        [offset(geometry, centre[k : k + 1], float(r))[0] for k, r in enumerate(right)]
+    )
+    de, dn = np.gradient(moved[:, 0]), np.gradient(moved[:, 1])
+    moved[:, 2] = np.degrees(np.arctan2(de, dn)) % 360.0
+    return moved
+
+
+def test_gps_at_10_hz_smoothed_in_the_tracks_frame(path: GeoPath) -> None:
+    """The car's real rate (the hub's ``gps_period_s``: a fix every 0.1 s, 1 m of noise, the
+    yaw a degree): on the track, the fixes carried by dead reckoning in its frame put a car
+    that wanders 0.4 m either side of the path within 0.45 m, 0.2 m on average, once round
+    the oval's curves; the same fixes smoothed in the plane (a map without the track), worse."""
+    g = TrackGeometry(path)
+    t = np.arange(0.0, 80.0, 0.02)
+    truth = wandering(g, 20.0, t)
+    errors: dict[str, list[float]] = {"track": [], "plane": []}
+    for kind, found in errors.items():
+        fmap = FleetMap()
+        if kind == "track":
+            fmap.set_track(path)
+        fmap.set_gps_mode("bb1", True)
+        rng = np.random.default_rng(5)
+        for k, stamp in enumerate(t):
+            e, n, heading = truth[k]
+            if k % 5:
+                continue  # a fix and a status every 0.1 s
+            lat, lon = to_latlon(g, e + rng.standard_normal(), n + rng.standard_normal())
+            fmap.add_fix("bb1", float(stamp), lat, lon, heading + rng.standard_normal())
+            fmap.add_status("bb1", float(stamp), 2.0, 8.0, wall_s=float(stamp))
+            if stamp >= 12.0:  # a full window
+                (placed,) = fmap.place(["bb1"], wall_s=float(stamp))
+                frame = fmap.frame
+                assert placed.source == "gps" and frame is not None
+                east, north = frame.to_local(*to_latlon(g, e, n))
+                found.append(math.hypot(placed.east_m - east, placed.north_m - north))
+    track, plane = np.array(errors["track"]), np.array(errors["plane"])
+    print(f"10 Hz fixes: track frame max {track.max():.3f} mean {track.mean():.3f}; "
+          f"plane max {plane.max():.3f} mean {plane.mean():.3f} (m)")  # fmt: skip
+    assert track.max() < 0.45, track.max()
+    assert track.mean() < 0.2, track.mean()
+    assert track.mean() < 0.75 * plane.mean(), (track.mean(), plane.mean())
+
+
 def test_a_follower_drives_where_the_car_ahead_drove_not_on_the_centre_line(
     path: GeoPath,
 ) -> None:
