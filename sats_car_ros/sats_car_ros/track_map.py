@@ -349,13 +349,20 @@ class FleetMap:
 
     # Placing --------------------------------------------------------------------------------
 
-    def _wheels_at(self, car: _Car, when: FloatArray) -> FloatArray:
-        """The car's wheel distance (metres since its odometry began) at each of ``when``."""
+    def _odometry(self, car: _Car) -> FloatArray | None:
+        """The car's odometry as an array (stamp s, wheel distance m), None before any."""
         if len(car.odometry) < 1:
-            return np.zeros_like(when)
+            return None
         odo = self._odometry_arrays.get(id(car))
         if odo is None:  # once per car and ``place``: the odometry does not change within
             odo = self._odometry_arrays[id(car)] = np.asarray(car.odometry, dtype=np.float64)
+        return odo
+
+    def _wheels_at(self, car: _Car, when: FloatArray) -> FloatArray:
+        """The car's wheel distance (metres since its odometry began) at each of ``when``."""
+        odo = self._odometry(car)
+        if odo is None:
+            return np.zeros_like(when)
         t, s = odo[:, 0], odo[:, 1]
         speed = car.status[1] if car.status is not None else 0.0
         inside = np.interp(when, t, s)
@@ -389,10 +396,9 @@ class FleetMap:
         if not window.size:
             return None
         heading_now = _circular_mean_deg(window[-5:, 3])
-        travelled = self._distance_since(car, window[:, 0], at)
         if on_track:
-            assert self.track is not None
-            return self._on_track(name, window, travelled, heading_now, at)
+            return self._on_track(name, car, window, heading_now, at)
+        travelled = self._distance_since(car, window[:, 0], at)
         # The chord of an arc from each fix to now points along the mean of both headings.
         mid = np.radians(window[:, 3]) + 0.5 * _wrap_rad(
             math.radians(heading_now) - np.radians(window[:, 3])
@@ -404,43 +410,58 @@ class FleetMap:
         )
 
     def _on_track(
-        self, name: str, window: FloatArray, travelled: FloatArray, heading_now: float, at: float
+        self, name: str, car: _Car, window: FloatArray, heading_now: float, at: float
     ) -> Placement:
-        """The fixes smoothed in the track's frame (arc along the path, offset to its right).
-
-        Each fix is carried forward to ``at`` by dead reckoning: the wheels' distance from one
-        fix to the next, split along and across the path by the car's heading against the
-        path's there (the mean of the two fixes' yaws). A fix's own noise is a metre; the
-        reckoning's, over a few seconds, centimetres (the yaw's degree of noise on each 0.2 m
-        step), so the window holds ``TRACK_WINDOW_S`` of fixes where the plane's smoothing
-        (``SMOOTH_WINDOW_S``, each fix carried along a chord) could not: the car's offset from
-        the path changes within seconds, and a chord's heading error grows with its length."""
+        """The fixes smoothed in the track's frame (``_reckon``) at the car's latest status."""
         track = self.track
         assert track is not None
-        arc, right, yaw = window[:, 4], window[:, 5], window[:, 3]
-        tangent_now = float(track.tangent_deg(np.array([arc[-1]]))[0])
-        sign = 1.0 if math.cos(math.radians(heading_now - tangent_now)) >= 0.0 else -1.0
-        if track.closed:  # unwrapped around the newest fix, across the start line
+        east, north, arc_m = self._reckon(car, window, at, heading_now)
+        return Placement(
+            name, "gps", "", east, north, heading_now, at, arc_m, fixes=int(window.shape[0])
+        )
+
+    def _reckon(
+        self, car: _Car, window: FloatArray, when: float, heading_deg: float
+    ) -> tuple[float, float, float]:
+        """(east, north, arc) of a GPS car at ``when``: the mean of ``window``'s fixes, each
+        carried to ``when`` in the track's frame (arc along the path, offset to its right).
+
+        Carried by dead reckoning: the wheels' distance from one fix to the next, split along
+        and across the path by the car's heading against the path's there (the mean of the
+        two fixes' yaws); before the first fix and after the last, by that fix's yaw. A fix's
+        own noise is a metre; the reckoning's, over a few seconds, centimetres (the yaw's
+        degree of noise on each 0.2 m step), so the window holds ``TRACK_WINDOW_S`` of fixes
+        where the plane's smoothing (``SMOOTH_WINDOW_S``, each fix carried along a chord)
+        could not: the car's offset from the path changes within seconds, and a chord's
+        heading error grows with its length. For an instant in the past (the range chain's
+        trail) the window holds fixes from both sides of it."""
+        track = self.track
+        assert track is not None
+        t, yaw, arc, right = window[:, 0], window[:, 3], window[:, 4], window[:, 5]
+        j = int(np.clip(np.searchsorted(t, when, side="right") - 1, 0, t.size - 1))
+        tangent = float(track.tangent_deg(np.array([arc[j]]))[0])
+        sign = 1.0 if math.cos(math.radians(heading_deg - tangent)) >= 0.0 else -1.0
+        if track.closed:  # unwrapped around the fix nearest ``when``, across the start line
             half = 0.5 * track.length_m
-            arc = arc[-1] + (arc - arc[-1] + half) % track.length_m - half
-        # Steps: fix k to fix k+1, the last fix to ``at``; heading against the path on each.
-        step = -np.diff(np.append(travelled, 0.0))
+            arc = arc[j] + (arc - arc[j] + half) % track.length_m - half
+        wheels = self._wheels_at(car, np.append(t, when))
+        # Step k: fix k to fix k+1 (the last: on to its own yaw); heading against the path.
         heading = np.radians(np.append(yaw[:-1] + 0.5 * _wrap_deg(yaw[1:] - yaw[:-1]), yaw[-1]))
         path_heading = np.radians(track.tangent_deg(np.append(0.5 * (arc[:-1] + arc[1:]), arc[-1])))
         if sign < 0.0:  # driven against the arc: the path's direction of travel
             path_heading = path_heading + math.pi
-        along_step = sign * step * np.cos(heading - path_heading)
-        right_step = step * np.sin(heading - path_heading)
-        # From each fix to ``at``: the sum of the steps from it on.
-        along_to = np.cumsum(along_step[::-1])[::-1]
-        right_to = np.cumsum(right_step[::-1])[::-1]
-        s = float(np.mean(arc + along_to))
-        offset = float(np.mean(right + right_to))
+        along_per_m = sign * np.cos(heading - path_heading)
+        right_per_m = np.sin(heading - path_heading)
+        step = np.diff(wheels[:-1])
+        along = np.concatenate([[0.0], np.cumsum(step * along_per_m[:-1])])  # at each fix
+        across = np.concatenate([[0.0], np.cumsum(step * right_per_m[:-1])])
+        rest = wheels[-1] - wheels[j]  # fix j on to ``when`` (negative: back from it)
+        along_when = along[j] + rest * along_per_m[j]
+        across_when = across[j] + rest * right_per_m[j]
+        s = float(np.mean(arc + along_when - along))
+        offset = float(np.mean(right + across_when - across))
         east, north, _ = track.offset_point(s, offset)
-        arc_m = s % track.length_m if track.closed else s
-        return Placement(
-            name, "gps", "", east, north, heading_now, at, arc_m, fixes=int(window.shape[0])
-        )
+        return east, north, s % track.length_m if track.closed else s
 
     def _on_trail(
         self, ahead_name: str, ahead: Placement, stamp_s: float, back_m: float
@@ -451,8 +472,15 @@ class FleetMap:
 
         By the wheel distance rather than by walking the trail's polyline: the trail is made
         of smoothed fixes, still a few centimetres noisy, and a car standing still leaves a
-        tangle of them that a walk would count as distance."""
+        tangle of them that a walk would count as distance. An anchor on GPS with a track is
+        not looked up on its trail but reckoned from its fixes on both sides of that instant
+        (``_reckoned_back``): the trail holds what the map knew then, the fixes since know
+        more."""
         car = self._cars.get(ahead_name)
+        if car is not None and ahead.source == "gps" and self.track is not None and car.fixes:
+            fixes = np.asarray(car.fixes, dtype=np.float64)
+            if np.all(np.isfinite(fixes[:, 4])):
+                return self._reckoned_back(car, fixes, stamp_s, back_m)
         if car is None or not car.trail:
             return None
         cached = self._trail_arrays.get(ahead_name)
@@ -479,6 +507,31 @@ class FleetMap:
             float(p0[2] + u * (p1[2] - p0[2])),
             float((p0[3] + u * turn) % 360.0),
         )
+
+    def _reckoned_back(
+        self, car: _Car, fixes: FloatArray, stamp_s: float, back_m: float
+    ) -> tuple[float, float, float] | None:
+        """The GPS anchor (east, north, heading) at the instant its wheels were ``back_m``
+        short of where they are at ``stamp_s``, from its fixes within ``TRACK_WINDOW_S`` on
+        both sides of it (``_reckon``); None when it has not driven that far since its
+        odometry and fixes began."""
+        odo = self._odometry(car)
+        if odo is None:
+            return None
+        target = float(self._wheels_at(car, np.array([stamp_s]))[0]) - back_m
+        wheels = np.maximum.accumulate(odo[:, 1])  # a car backing up: its first passage
+        if target < wheels[0]:
+            return None
+        when = float(np.interp(target, wheels, odo[:, 0]))
+        if when < fixes[0, 0]:
+            return None
+        window = fixes[np.abs(fixes[:, 0] - when) <= TRACK_WINDOW_S]
+        if not window.size:
+            return None
+        nearest = window[np.argsort(np.abs(window[:, 0] - when))[:5]]
+        heading = _circular_mean_deg(nearest[:, 3])
+        east, north, _ = self._reckon(car, window, when, heading)
+        return east, north, heading
 
     def _smoothed_back(
         self, car: _Car, anchor_name: str, anchor: _Car, stamp: float, back_m: float

@@ -214,6 +214,7 @@ def test_map_positions_against_the_simulators_truth(sil_page: tuple[Sil, Truth, 
 
     errors: dict[str, list[float]] = {c: [] for c in CARS}
     alongs: dict[str, list[float]] = {c: [] for c in CARS}
+    worst: dict[str, tuple[Any, ...]] = {}  # (error, marker, truth, outline index)
     skipped = 0
     deadline = time.monotonic() + OBSERVE_S
     while time.monotonic() < deadline:
@@ -224,7 +225,11 @@ def test_map_positions_against_the_simulators_truth(sil_page: tuple[Sil, Truth, 
                 skipped += 1
                 continue
             e, n = local(*where)
-            errors[m["name"]].append(math.hypot(m["x"] - e, m["y"] - n))
+            err = math.hypot(m["x"] - e, m["y"] - n)
+            errors[m["name"]].append(err)
+            if err > worst.get(m["name"], (0.0,))[0]:
+                near = int(np.argmin((outline[:, 0] - e) ** 2 + (outline[:, 1] - n) ** 2))
+                worst[m["name"]] = (round(err, 3), m, (round(e, 2), round(n, 2)), near)
             alongs[m["name"]].append(along(e, n, m["x"] - e, m["y"] - n))
         page.wait_for_timeout(400)
     summary = {
@@ -233,6 +238,7 @@ def test_map_positions_against_the_simulators_truth(sil_page: tuple[Sil, Truth, 
         if v
     }
     print("map error vs truth (m), max/mean/p95:", summary)
+    print("worst (error, marker, truth, track point):", worst)
     print(
         "of which along the track (m), min/mean/max:",
         {c: (round(min(v), 3), round(float(np.mean(v)), 3), round(max(v), 3))
@@ -240,7 +246,7 @@ def test_map_positions_against_the_simulators_truth(sil_page: tuple[Sil, Truth, 
     )  # fmt: skip
     for car, errs in errors.items():
         assert len(errs) >= 20, (car, len(errs), skipped)
-        assert max(errs) <= BOUND_M, (car, sorted(errs)[-5:])
+        assert max(errs) <= BOUND_M, (car, sorted(errs)[-5:], worst[car])
     # Drawn differently: a fix is filled, a range placement is dashed and says so.
     assert page.locator("#map g[data-car='bb2'].src-range").count() == 1
     assert page.locator("#map-cars li[data-car='bb2']").inner_text().startswith("bb2: by range")
