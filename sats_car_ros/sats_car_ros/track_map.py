@@ -217,6 +217,7 @@ class Placement:
     stamp_s: float = math.nan  # the car's time the position is for (its latest status)
     arc_m: float = math.nan  # arc length on the track, when there is one
     fixes: int = 0  # fixes averaged (gps)
+    window_s: float = math.nan  # over how long (gps): TRACK_WINDOW_S, or SMOOTH_WINDOW_S
     behind: str = ""  # the car ahead it hangs on (range)
     along: str = ""  # "trail" (the anchor's) or "path" (range)
     range_m: float = math.nan
@@ -239,6 +240,7 @@ class Placement:
             "heading": num(self.heading_deg, 1),
             "stamp_s": num(self.stamp_s, 3),
             "fixes": self.fixes,
+            "window_s": num(self.window_s, 1),
             "behind": self.behind,
             "along": self.along,
             "range_m": num(self.range_m),
@@ -406,7 +408,16 @@ class FleetMap:
         east = float(np.mean(window[:, 1] + travelled * np.sin(mid)))
         north = float(np.mean(window[:, 2] + travelled * np.cos(mid)))
         return Placement(
-            name, "gps", "", east, north, heading_now, at, math.nan, fixes=int(window.shape[0])
+            name,
+            "gps",
+            "",
+            east,
+            north,
+            heading_now,
+            at,
+            math.nan,
+            fixes=int(window.shape[0]),
+            window_s=SMOOTH_WINDOW_S,
         )
 
     def _on_track(
@@ -417,7 +428,16 @@ class FleetMap:
         assert track is not None
         east, north, arc_m = self._reckon(car, window, at, heading_now)
         return Placement(
-            name, "gps", "", east, north, heading_now, at, arc_m, fixes=int(window.shape[0])
+            name,
+            "gps",
+            "",
+            east,
+            north,
+            heading_now,
+            at,
+            arc_m,
+            fixes=int(window.shape[0]),
+            window_s=TRACK_WINDOW_S,
         )
 
     def _reckon(

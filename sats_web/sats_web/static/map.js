@@ -232,7 +232,7 @@
     const list = $('map-cars');
     const text = (c) => {
       let t;
-      if (c.source === 'gps') t = `GPS, ${c.fixes} fixes over 3 s`;
+      if (c.source === 'gps') t = `GPS, ${c.fixes} fixes over ${c.window_s} s`;
       else if (c.source === 'range') {
         const from = c.anchor && c.anchor !== c.behind ? `, ${fmt(c.back_m)} m behind ${c.anchor}'s fix` : '';
         t = `by range: ${fmt(c.range_m)} m behind ${c.behind}${from}, ${c.along === 'trail' ? `on ${c.anchor || c.behind}'s trail` : 'on the path'} (not a fix)`;
