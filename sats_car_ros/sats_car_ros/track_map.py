@@ -407,18 +407,7 @@ class FleetMap:
         )
         east = float(np.mean(window[:, 1] + travelled * np.sin(mid)))
         north = float(np.mean(window[:, 2] + travelled * np.cos(mid)))
-        return Placement(
-            name,
-            "gps",
-            "",
-            east,
-            north,
-            heading_now,
-            at,
-            math.nan,
-            fixes=int(window.shape[0]),
-            window_s=SMOOTH_WINDOW_S,
-        )
+        return _by_fixes(name, east, north, heading_now, at, math.nan, window, SMOOTH_WINDOW_S)
 
     def _on_track(
         self, name: str, car: _Car, window: FloatArray, heading_now: float, at: float
@@ -427,18 +416,7 @@ class FleetMap:
         track = self.track
         assert track is not None
         east, north, arc_m = self._reckon(car, window, at, heading_now)
-        return Placement(
-            name,
-            "gps",
-            "",
-            east,
-            north,
-            heading_now,
-            at,
-            arc_m,
-            fixes=int(window.shape[0]),
-            window_s=TRACK_WINDOW_S,
-        )
+        return _by_fixes(name, east, north, heading_now, at, arc_m, window, TRACK_WINDOW_S)
 
     def _reckon(
         self, car: _Car, window: FloatArray, when: float, heading_deg: float
@@ -711,6 +689,21 @@ class FleetMap:
         if self.track is None:
             return ""
         return f"{self.track_file}:{self.track.east.size}:{self.track.length_m:.3f}"
+
+
+def _by_fixes(
+    name: str,
+    east: float,
+    north: float,
+    heading: float,
+    at: float,
+    arc: float,
+    window: FloatArray,
+    window_s: float,
+) -> Placement:
+    """A ``gps`` placement from ``window``'s fixes, smoothed over ``window_s``."""
+    fixes = int(window.shape[0])
+    return Placement(name, "gps", "", east, north, heading, at, arc, fixes=fixes, window_s=window_s)
 
 
 def _wrap_deg(angle: Any) -> Any:
