@@ -26,6 +26,7 @@ from typing import Any, Protocol
 import yaml  # type: ignore[import-untyped]
 
 ROS_PARAMETERS = "ros__parameters"
+QOS_OVERRIDES = "qos_overrides."  # rclpy's QosOverridingOptions parameters
 
 # Keys of the original's files that this node does not take, and why: the error says so.
 ORIGINAL_KEY_HINTS: dict[str, str] = {
@@ -247,10 +248,12 @@ def check_overrides(
     would be lost without a word. Only keys of a section naming this node are judged: a
     wildcard section (``/**``) is meant for every node, and a ``-p`` on a command line reaches
     every node of the process (``sats-launch car`` runs three in one), so a key there may be
-    another node's. Raises ParamFileError naming the key, the file and the section.
+    another node's. A QoS override (``qos_overrides./topic.publisher.depth``, sats_car_ros.qos)
+    is declared only when its publisher or subscription is created, after this check: rclpy
+    validates it then. Raises ParamFileError naming the key, the file and the section.
     """
     names = set(declared)
-    unknown = sorted(k for k in overrides if k not in names)
+    unknown = sorted(k for k in overrides if k not in names and not k.startswith(QOS_OVERRIDES))
     if not unknown:
         return
     files = []
