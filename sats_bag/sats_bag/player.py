@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
@@ -33,6 +32,8 @@ from sats_bag.qos import playback_qos
 from sats_bag.recorder import import_message, qos_to_rclpy
 from sats_bag.rosinit import init_with_stop_event
 from sats_bag.topics import TopicSelection, parse_remap, remap
+from sats_car_ros import interfaces
+from sats_car_ros.qos import CLOCK_QOS
 
 PROG = "sats-play"
 
@@ -104,9 +105,7 @@ class Player:
             self.publishers[name] = (node.create_publisher(msg_class, out, qos), out)
         self._clock_pub: Any = None
         if clock_hz > 0:
-            self._clock_pub = node.create_publisher(
-                Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-            )
+            self._clock_pub = node.create_publisher(Clock, interfaces.CLOCK.name, CLOCK_QOS)
 
     def wait_for_subscribers(self, timeout_s: float, stop: threading.Event) -> bool:
         """Wait until every output topic has a subscriber (or the timeout passes)."""

@@ -38,7 +38,6 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
@@ -47,6 +46,8 @@ from sats_bag.qos import Qos, recording_qos
 from sats_bag.rosinit import init_with_stop_event
 from sats_bag.schema import DefinitionCache, DefinitionNotFoundError
 from sats_bag.topics import TopicSelection
+from sats_car_ros import interfaces
+from sats_car_ros.qos import profile
 from sats_car_ros.runtime import SPIN_SLICE_S, is_events, make_executor
 
 PROG = "sats-record"
@@ -107,19 +108,12 @@ def qos_from_rclpy(profile: Any) -> Qos:
 
 
 def qos_to_rclpy(qos: Qos) -> Any:
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=max(1, qos.depth),
-        reliability=(
-            ReliabilityPolicy.RELIABLE
-            if qos.reliability == "reliable"
-            else ReliabilityPolicy.BEST_EFFORT
-        ),
-        durability=(
-            DurabilityPolicy.TRANSIENT_LOCAL
-            if qos.durability == "transient_local"
-            else DurabilityPolicy.VOLATILE
-        ),
+    return profile(
+        interfaces.Qos(
+            "reliable" if qos.reliability == "reliable" else "best_effort",
+            "transient_local" if qos.durability == "transient_local" else "volatile",
+            max(1, qos.depth),
+        )
     )
 
 

@@ -42,17 +42,23 @@ from mcap_ros2.decoder import DecoderFactory
 
 from sats_bag.bagio import BagError, iter_raw, read_info
 from sats_bag.topics import car_topic
+from sats_car_ros import interfaces
 from sats_car_ros.alarms import ALARM_NAMES
+from sats_car_ros.controller import RangeSource
 from sats_car_ros.path import GeoPath
+from sats_car_ros.safety import StopReason
 from sats_car_ros.station import REASON_NAMES
 from sats_car_ros.track import load_track
 
 FloatArray = npt.NDArray[np.float64]
 
-REASON_MASTER_TIMEOUT = 3  # CarStatus.REASON_MASTER_TIMEOUT
-RANGE_GPS = 4  # CarStatus.RANGE_GPS
+REASON_MASTER_TIMEOUT = int(StopReason.MASTER_TIMEOUT)  # CarStatus.REASON_MASTER_TIMEOUT
+RANGE_GPS = int(RangeSource.GPS)  # CarStatus.RANGE_GPS
 STAMP_TRUST_S = 1.0
-REPORT_TOPICS = ("sim/truth", "gps", "status", "sensor_data")
+REPORT_TOPICS = tuple(
+    t.name
+    for t in (interfaces.SIM_TRUTH, interfaces.GPS, interfaces.STATUS, interfaces.SENSOR_DATA)
+)
 
 
 @dataclass

@@ -13,17 +13,23 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-CAR_TOPICS = (
-    "sensor_data",
-    "gps",
-    "camera/blocks",
-    "car_command",
-    "controller_command",
-    "kalman_data",
-    "status",
-    "sim/truth",
+from sats_car_ros import interfaces
+
+# The contract's topics (sats_car_ros.interfaces) a bag holds by default.
+CAR_TOPICS = tuple(
+    t.name
+    for t in (
+        interfaces.SENSOR_DATA,
+        interfaces.GPS,
+        interfaces.CAMERA_BLOCKS,
+        interfaces.CAR_COMMAND,
+        interfaces.CONTROLLER_COMMAND,
+        interfaces.KALMAN_DATA,
+        interfaces.STATUS,
+        interfaces.SIM_TRUTH,
+    )
 )
-GLOBAL_TOPICS = ("/master", "/diagnostics", "/station/audit")
+GLOBAL_TOPICS = (interfaces.MASTER.name, interfaces.DIAGNOSTICS.name, interfaces.AUDIT.name)
 
 _CAR_TOPIC = re.compile(
     r"^/([A-Za-z][A-Za-z0-9_]*)/(" + "|".join(re.escape(t) for t in CAR_TOPICS) + r")$"

@@ -23,9 +23,9 @@ import rclpy
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from sats_car_ros import interfaces
 from sats_car_ros.motor_fit import (
     DEFAULT_MIN_SPEED,
     PROG,
@@ -35,19 +35,20 @@ from sats_car_ros.motor_fit import (
     esc_pwm,
     sample_times,
 )
+from sats_car_ros.qos import COMMAND_QOS, profile
 from sats_car_ros.stop_request import StopRequest
 
 
 def command_topic(car: str) -> str:
-    return f"/{car}/car_command"
+    return interfaces.CAR_COMMAND.on(car)
 
 
 def sensor_topic(car: str) -> str:
-    return f"/{car}/sensor_data"
+    return interfaces.SENSOR_DATA.on(car)
 
 
 def status_topic(car: str) -> str:
-    return f"/{car}/status"
+    return interfaces.STATUS.on(car)
 
 
 def _msgs() -> Any:
@@ -114,13 +115,10 @@ class CarRun:
         self.node = rclpy.create_node(f"sats_characterize_{os.getpid()}", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        command_qos = QoSProfile(  # type: ignore[no-untyped-call]
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        # Best effort accepts both reliable and best-effort publishers.
-        sensor_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)  # type: ignore[no-untyped-call]
+        command_qos = COMMAND_QOS
+        # Best effort accepts both reliable and best-effort publishers; 50 deep: a second of
+        # samples waits for the spin.
+        sensor_qos = profile(interfaces.SENSOR_READER_QOS.with_depth(50))
         self.publisher = self.node.create_publisher(
             msgs.CarCommand, command_topic(car), command_qos
         )

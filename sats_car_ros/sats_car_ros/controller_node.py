@@ -38,12 +38,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import (
-    DurabilityPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
 from std_msgs.msg import UInt64MultiArray
 
 from sats_car_msgs.msg import (
@@ -56,7 +50,7 @@ from sats_car_msgs.msg import (
     MasterCommand,
     SensorData,
 )
-from sats_car_ros import stop_request
+from sats_car_ros import interfaces, stop_request
 from sats_car_ros.alarms import alarm_names
 from sats_car_ros.auth import PUSH_SIGNATURE, STATUS_FIELDS, PushVerifier, StatusSigner, load_key
 from sats_car_ros.control import Mode, TickOutput
@@ -70,33 +64,25 @@ from sats_car_ros.param_files import (
 from sats_car_ros.params import SPEC_BY_NAME, SPECS, ControllerConfig, ParamSpec, validate
 from sats_car_ros.path import GeoPath
 from sats_car_ros.pwm import PwmOutput
+from sats_car_ros.qos import (
+    COMMAND_QOS,  # noqa: F401 (re-exported: its old home)
+    COMMAND_READER_QOS,
+    DIAGNOSTICS_QOS,
+    HEADING_INFO_QOS,
+    OUTPUT_QOS,
+    OVERRIDABLE,
+    RECEIVED_QOS,
+    SENSOR_READER_QOS,
+    STATUS_QOS,
+    own_profile,
+)
 from sats_car_ros.range_checks import block_distances
 from sats_car_ros.runtime import make_executor, spin
 from sats_car_ros.safety import SafetyState, SafetySupervisor, StopReason, reported
 
-# Commands and /master: every message matters and a late joiner needs the last one.
-COMMAND_QOS = QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
-# The cars' subscriptions to those: reliable and VOLATILE, so that they match every writer,
-# the station's (transient local) and a plain one at default QoS (rqt's publisher, `ros2 topic
-# pub`, create_publisher(MasterCommand, '/master', 10)): a transient-local reader refuses a
-# volatile writer ("incompatible QoS: DURABILITY") and the car would never hear it. A car that
-# starts late gets /master from the 10 Hz heartbeat and its car_command from the station,
-# which re-sends it to every new subscriber (master_node). Depth 10: an arm is published as
-# off then on back to back, and a reader that kept one sample could lose the off.
-COMMAND_SUB_QOS = QoSProfile(
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-# Status: the station wants the latest state even if it subscribes late.
-STATUS_QOS = COMMAND_QOS
-# Outputs for plots and bags: reliable, a few deep, no history for late joiners.
-OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-# heading_info: the original's (geometry_msgs/Point32, queue 3) on the GPS leader.
-HEADING_INFO_QOS = QoSProfile(depth=3, reliability=ReliabilityPolicy.RELIABLE)
+# The profiles live in sats_car_ros.interfaces (and .qos); the old names stay importable from
+# here while other code still does.
+COMMAND_SUB_QOS = COMMAND_READER_QOS
 
 DIAGNOSTICS_PERIOD_S = 1.0
 # On simulated time only: what the controller has received, for the simulator's lockstep
@@ -106,13 +92,10 @@ DIAGNOSTICS_PERIOD_S = 1.0
 # hands it to a reader that matched late. That matters at start-up, where simulated time
 # stands still and a tick happens once: a tick announced before the simulator's reader
 # matched would otherwise be lost for good, and the world would wait for it forever.
-RECEIVED_TOPIC = "sim/received"
+RECEIVED_TOPIC = interfaces.RECEIVED.name
 RECEIVED_FIELDS = (
     "sensor_data", "gps", "camera_blocks", "master", "car_command", "master_ns", "tick_ns",
 )  # fmt: skip
-RECEIVED_QOS = QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
 
 
 def stamp_s(stamp: TimeMsg) -> float:
@@ -214,25 +197,51 @@ class ControllerNode(Node):
         )
         self.safety = SafetySupervisor(config.safety)
         self.pwm = PwmOutput(config.pwm_root, init=config.pwm_init)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        # The outputs and the sensor readers take QoS overrides at launch (sats_car_ros.qos):
+        # read-only parameters declared as each is created, before the car's own parameters
+        # are guarded (the callback below judges the car's, a push or a file).
+        over = {"qos_overriding_options": OVERRIDABLE}
         self.pub_command = self.create_publisher(
-            ControllerCommand, "controller_command", OUTPUT_QOS
+            ControllerCommand, interfaces.CONTROLLER_COMMAND.name, own_profile(OUTPUT_QOS), **over
         )
-        self.pub_kalman = self.create_publisher(KalmanData, "kalman_data", OUTPUT_QOS)
-        self.pub_heading = self.create_publisher(Point32, "heading_info", HEADING_INFO_QOS)
+        self.pub_kalman = self.create_publisher(
+            KalmanData, interfaces.KALMAN_DATA.name, own_profile(OUTPUT_QOS), **over
+        )
+        self.pub_heading = self.create_publisher(
+            Point32, interfaces.HEADING_INFO.name, HEADING_INFO_QOS
+        )
         self._last_yaw_deg = math.nan
-        self.pub_status = self.create_publisher(CarStatus, "status", STATUS_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
-        self.create_subscription(
-            SensorData, "sensor_data", self._on_sensor, qos_profile_sensor_data
+        self.pub_status = self.create_publisher(
+            CarStatus, interfaces.STATUS.name, own_profile(STATUS_QOS), **over
         )
-        self.create_subscription(GpsData, "gps", self._on_gps, qos_profile_sensor_data)
-        self.create_subscription(
-            BlockInfo, "camera/blocks", self._on_camera, qos_profile_sensor_data
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, interfaces.DIAGNOSTICS.name, DIAGNOSTICS_QOS
         )
-        self.create_subscription(CarCommand, "car_command", self._on_car_command, COMMAND_SUB_QOS)
-        self.create_subscription(MasterCommand, "/master", self._on_master, COMMAND_SUB_QOS)
+        self.create_subscription(
+            SensorData,
+            interfaces.SENSOR_DATA.name,
+            self._on_sensor,
+            own_profile(SENSOR_READER_QOS),
+            **over,
+        )
+        self.create_subscription(
+            GpsData, interfaces.GPS.name, self._on_gps, own_profile(SENSOR_READER_QOS), **over
+        )
+        self.create_subscription(
+            BlockInfo,
+            interfaces.CAMERA_BLOCKS.name,
+            self._on_camera,
+            own_profile(SENSOR_READER_QOS),
+            **over,
+        )
+        self.create_subscription(
+            CarCommand, interfaces.CAR_COMMAND.name, self._on_car_command, COMMAND_READER_QOS
+        )
+        self.create_subscription(
+            MasterCommand, interfaces.MASTER.name, self._on_master, COMMAND_READER_QOS
+        )
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._last_sensor_s = self._last_camera_s = self._last_command_s = -math.inf
         self._last_master_s = -math.inf

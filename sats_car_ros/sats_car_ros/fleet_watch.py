@@ -35,11 +35,13 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from sats_car_msgs.msg import CarStatus, GpsData
+from sats_car_ros import interfaces
 from sats_car_ros.params import SPECS
 from sats_car_ros.path import GeoPath
+from sats_car_ros.qos import PARAMETER_EVENTS_READER_QOS as PARAMETER_EVENTS_QOS
+from sats_car_ros.qos import SENSOR_READER_QOS, TRUTH_QOS
 from sats_car_ros.track_map import FleetMap
 
 WATCH_PERIOD_S = 0.5  # new cars, parameters not read yet, the track
@@ -48,7 +50,6 @@ READ_TIMEOUT_S = 3.0
 READ_WORKERS = 4
 MAP_PARAMETERS = ("gps_mode", "path_file")
 PARAMETER_NAMES = tuple(spec.name for spec in SPECS)
-PARAMETER_EVENTS_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 StatusListener = Callable[[str, float, Mapping[str, Any]], None]
 
@@ -109,7 +110,7 @@ class FleetWatch:
         node.create_timer(WATCH_PERIOD_S, self._tick, callback_group=self._group)
         node.create_subscription(
             ParameterEvent,
-            "/parameter_events",
+            interfaces.PARAMETER_EVENTS,
             self._on_parameter_event,
             PARAMETER_EVENTS_QOS,
             callback_group=self._group,
@@ -142,11 +143,11 @@ class FleetWatch:
         g = self._group
         self._subs[car] = [
             self.node.create_subscription(
-                GpsData, f"/{car}/gps", self._on_fix(car), qos_profile_sensor_data,
+                GpsData, interfaces.GPS.on(car), self._on_fix(car), SENSOR_READER_QOS,
                 callback_group=g,
             ),
             self.node.create_subscription(
-                GpsData, f"/{car}/sim/truth", self._on_truth(car), qos_profile_sensor_data,
+                GpsData, interfaces.SIM_TRUTH.on(car), self._on_truth(car), TRUTH_QOS,
                 callback_group=g,
             ),
         ]  # fmt: skip

@@ -43,12 +43,11 @@ from rclpy.executors import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from sats_car_msgs.msg import CarCommand, CarStatus, MasterCommand
-from sats_car_ros import stop_request
+from sats_car_ros import interfaces, stop_request
 from sats_car_ros.audit import AuditLog, printable
 from sats_car_ros.auth import (
     PUSH_SIGNATURE,
@@ -61,8 +60,13 @@ from sats_car_ros.auth import (
     key_fingerprint,
     load_key,
 )
-from sats_car_ros.controller_node import COMMAND_QOS, STATUS_QOS
 from sats_car_ros.fleet_watch import FleetWatch, StatusListener
+from sats_car_ros.qos import (
+    AUDIT_QOS,
+    COMMAND_QOS,
+    DIAGNOSTICS_READER_QOS,
+    STATUS_QOS,
+)
 from sats_car_ros.station import (
     AuditEntry,
     Fleet,
@@ -76,9 +80,6 @@ from sats_car_ros.station import (
 
 HEARTBEAT_PERIOD_S = 0.1
 DISCOVERY_PERIOD_S = 0.5
-AUDIT_QOS = QoSProfile(
-    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
 PUSH_TIMEOUT_S = 3.0
 AUDIT_PERIOD_S = 0.2  # how often the audit is published, logged and pushed to the pages
 MONITOR_PERIOD_S = 0.5  # the string-stability verdict at 2 Hz
@@ -184,15 +185,18 @@ class MasterNode(Node):
         # waits for its nodes, there is no next beat).
         self.pub_master = self.create_publisher(
             MasterCommand,
-            "/master",
+            interfaces.MASTER.name,
             COMMAND_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._master_matched),
         )
-        self.pub_audit = self.create_publisher(String, "/station/audit", AUDIT_QOS)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+        self.pub_audit = self.create_publisher(String, interfaces.AUDIT.name, AUDIT_QOS)
+        self.create_subscription(
+            DiagnosticArray, interfaces.DIAGNOSTICS.name, self._on_diagnostics,
+            DIAGNOSTICS_READER_QOS,
+        )  # fmt: skip
         if key is not None:
             self.create_subscription(
-                String, "/station/audit", self._on_audit, AUDIT_QOS,
+                String, interfaces.AUDIT.name, self._on_audit, AUDIT_QOS,
                 callback_group=MutuallyExclusiveCallbackGroup(),
             )  # fmt: skip
         self.create_timer(HEARTBEAT_PERIOD_S, self._beat)
@@ -310,7 +314,10 @@ class MasterNode(Node):
             for car in cars:
                 if car not in self._status_subs:
                     self._status_subs[car] = self.create_subscription(
-                        CarStatus, f"/{car}/status", self._status_callback(car), STATUS_QOS
+                        CarStatus,
+                        interfaces.STATUS.on(car),
+                        self._status_callback(car),
+                        STATUS_QOS,
                     )
                     self.fleet.car(car)
         return cars
@@ -525,7 +532,7 @@ class MasterNode(Node):
                 if pub is None:
                     pub = self.create_publisher(
                         CarCommand,
-                        f"/{car}/car_command",
+                        interfaces.CAR_COMMAND.on(car),
                         COMMAND_QOS,
                         event_callbacks=PublisherEventCallbacks(matched=self._command_matched(car)),
                     )

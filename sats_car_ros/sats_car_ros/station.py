@@ -19,6 +19,7 @@ import numpy as np
 
 from sats_car_ros import params as controller_params
 from sats_car_ros.metrics import peak_deviation, string_stability, velocity_spread
+from sats_car_ros.safety import StopReason
 
 # An arm request must be confirmed within this time, or it lapses (two-step arming).
 ARM_CONFIRM_WINDOW_S = 10.0
@@ -39,16 +40,17 @@ CAR_COMMAND_FIELDS: dict[str, tuple[type, float | None, float | None]] = {
     "pwm_r": (float, -1.0, 1.0),
 }
 
+# The words for CarStatus.stop_reason (StopReason, whose values are the message's REASON_*).
 REASON_NAMES = {
-    0: "none",
-    1: "not armed",
-    2: "e-stop",
-    3: "master timeout",
-    4: "sensor stale",
-    5: "loop overrun",
-    6: "fault",
-    7: "blind stop",
-    8: "gps dead reckoning",
+    int(StopReason.NONE): "none",
+    int(StopReason.NOT_ARMED): "not armed",
+    int(StopReason.ESTOP): "e-stop",
+    int(StopReason.MASTER_TIMEOUT): "master timeout",
+    int(StopReason.SENSOR_STALE): "sensor stale",
+    int(StopReason.LOOP_OVERRUN): "loop overrun",
+    int(StopReason.FAULT): "fault",
+    int(StopReason.BLIND_STOP): "blind stop",
+    int(StopReason.GPS_DEAD_RECKONING): "gps dead reckoning",
 }
 
 

@@ -43,28 +43,20 @@ from rcl_interfaces.msg import (
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 
 from sats_car_msgs.msg import Block as BlockMsg
 from sats_car_msgs.msg import BlockInfo
-from sats_car_ros import stop_request
+from sats_car_ros import interfaces, stop_request
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
+from sats_car_ros.qos import DIAGNOSTICS_QOS, OVERRIDABLE, own_profile
+from sats_car_ros.qos import SENSOR_QOS as BLOCKS_QOS
 from sats_car_ros.runtime import node_executor, spin
 
 from .config import PARAMETERS, CameraConfig, ConfigError, ParameterSpec, load_config
 from .estimators import FrameEstimate, FrameEstimator
 from .sources import BlockSource, Frame, OpenCvSource, PixySerialSource, SourceError
 
-BLOCKS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=5,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-DIAGNOSTICS_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
 DIAGNOSTICS_PERIOD_S = 1.0
 REOPEN_PERIOD_S = 1.0
 SIM_INSTANT_WAIT_S = 1.0
@@ -171,8 +163,16 @@ class CameraNode(Node):
         self.estimator = FrameEstimator(self.config.estimator_settings())
         self.source = source or make_source(self.config)
         self._period = 1.0 / self.config.rate
-        self._pub = self.create_publisher(BlockInfo, "camera/blocks", BLOCKS_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        # camera/blocks takes QoS overrides at launch (sats_car_ros.qos).
+        self._pub = self.create_publisher(
+            BlockInfo,
+            interfaces.CAMERA_BLOCKS.name,
+            own_profile(BLOCKS_QOS),
+            qos_overriding_options=OVERRIDABLE,
+        )
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, interfaces.DIAGNOSTICS.name, DIAGNOSTICS_QOS
+        )
         # Held while a message is stamped, estimated and published (module docstring).
         self._lock = threading.Lock()
         self._open = False

@@ -45,12 +45,12 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 
 from sats_car_msgs.msg import GpsData, SensorData
-from sats_car_ros import stop_request
+from sats_car_ros import interfaces, stop_request
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
+from sats_car_ros.qos import DIAGNOSTICS_QOS, OVERRIDABLE, SENSOR_QOS, own_profile
 from sats_car_ros.runtime import node_executor, spin
 from sats_sensor_hub.config import (
     MAX_AGE_RANGE_S,
@@ -68,15 +68,6 @@ from sats_sensor_hub.serial_port import OPEN_ERRORS, describe, open_port
 
 NODE_NAME = "sensor_hub"
 
-SENSOR_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=5,
-    # Reliable matches both reliable and best-effort subscribers; depth 5 is 100 ms at 50 Hz,
-    # so a retransmission never delivers anything older than the freshness limit by much.
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10)
 DIAGNOSTICS_PERIOD_S = 1.0
 SIM_INSTANT_WAIT_S = 1.0
 READ_CHUNK = 65536
@@ -203,10 +194,27 @@ class SensorHubNode(Node):
             gps_mode=cfg.gps_mode.value,
             retry_period_s=cfg.retry_period_s,
         )
-        self._sensor_pub = self.create_publisher(SensorData, "sensor_data", SENSOR_QOS)
+        # sensor_data and gps take QoS overrides at launch (sats_car_ros.qos).
+        self._sensor_pub = self.create_publisher(
+            SensorData,
+            interfaces.SENSOR_DATA.name,
+            own_profile(SENSOR_QOS),
+            qos_overriding_options=OVERRIDABLE,
+        )
         has_gps = cfg.frame_layout.gps is not None and cfg.gps_mode is not GpsMode.OFF
-        self._gps_pub = self.create_publisher(GpsData, "gps", SENSOR_QOS) if has_gps else None
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self._gps_pub = (
+            self.create_publisher(
+                GpsData,
+                interfaces.GPS.name,
+                own_profile(SENSOR_QOS),
+                qos_overriding_options=OVERRIDABLE,
+            )
+            if has_gps
+            else None
+        )
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, interfaces.DIAGNOSTICS.name, DIAGNOSTICS_QOS
+        )
         # One message object each, refilled per frame: publish() serialises synchronously.
         self._sensor_msg = SensorData()
         self._sensor_msg.header.frame_id = cfg.frame_id

@@ -35,6 +35,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from sats_car_ros import interfaces
 from sats_sim.attacks import Attack, load_scenario
 
 NETWORK_KINDS = frozenset({"rogue_command", "rogue_master", "gains"})
@@ -86,7 +87,7 @@ class LiveAttacker:
         return max((a.start_s + a.duration_s for a in self.attacks), default=0.0)
 
     def _publisher(self, msg_type: Any, topic: str) -> Any:
-        from sats_car_ros.controller_node import COMMAND_QOS  # noqa: PLC0415
+        from sats_car_ros.qos import COMMAND_QOS  # noqa: PLC0415
 
         if topic not in self._pubs:
             self._pubs[topic] = self.node.create_publisher(msg_type, topic, COMMAND_QOS)
@@ -133,14 +134,14 @@ class LiveAttacker:
             msg.header.frame_id = CommandSigner(WRONG_KEY, "rogue").sign(a.target, fields)
         else:
             msg.header.frame_id = a.target
-        self._publisher(CarCommand, f"/{a.target}/car_command").publish(msg)
+        self._publisher(CarCommand, interfaces.CAR_COMMAND.on(a.target)).publish(msg)
         self.sent["car_command"] += 1
 
     def _rogue_master(self, i: int, a: Attack) -> None:
         from sats_car_msgs.msg import MasterCommand  # noqa: PLC0415
         from sats_car_ros.integrity import MasterSigner  # noqa: PLC0415
 
-        pub = self._publisher(MasterCommand, "/master")
+        pub = self._publisher(MasterCommand, interfaces.MASTER.name)
         values = (True,) if i in self._started else (False, True)  # the first: an arm pulse
         self._started.add(i)
         signer = MasterSigner(WRONG_KEY, "rogue") if a.param("forgery") == "wrong_key" else None

@@ -70,17 +70,17 @@ import rclpy
 import yaml  # type: ignore[import-untyped]
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from sats_bag.bagio import read_info
 from sats_bag.report import make_report
 from sats_car_msgs.msg import CarStatus, GpsData, MasterCommand
-from sats_car_ros.controller_node import COMMAND_SUB_QOS, RECEIVED_QOS, RECEIVED_TOPIC
+from sats_car_ros import interfaces
 from sats_car_ros.integrity import KEY_ENV, KEY_FILE_ENV, write_key_file
 from sats_car_ros.master_node import HEARTBEAT_PERIOD_S, MasterNode, start_in_thread
 from sats_car_ros.pwm import VirtualPwm
+from sats_car_ros.qos import CLOCK_QOS, COMMAND_READER_QOS, RECEIVED_QOS, TRUTH_QOS, profile
 from sats_car_ros.runtime import EXECUTOR_ENV, executor_kind, make_executor, spin
 from sats_pixy.virtual import PixyNoise, PlateProjector, PlateView, VirtualPixy
 from sats_sensor_hub.config import wire_values as to_wire
@@ -129,12 +129,11 @@ SIL_ATTACK_KINDS = frozenset(
 )
 # sim/received fields (sats_car_ros.controller_node.RECEIVED_FIELDS)
 SENSOR, GPS, CAMERA, MASTER, COMMAND, MASTER_NS, TICK_NS = range(7)
+INPUT_TOPICS = (interfaces.SENSOR_DATA, interfaces.GPS, interfaces.CAMERA_BLOCKS)  # by index
 HEARTBEAT_NS = round(HEARTBEAT_PERIOD_S * 1e9)
 Counts = dict[str, tuple[int, ...]]
 # Every status counts for the verdict: a reader that keeps more than the writer's last one.
-STATUS_QOS_DEEP = QoSProfile(
-    depth=50, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
+STATUS_QOS_DEEP = profile(interfaces.STATUS_QOS.with_depth(50))
 
 
 def sim_time_parameter() -> list[Parameter]:
@@ -179,18 +178,18 @@ class Lockstep:
         self.stop = threading.Event()
         self.now_ns = T0_NS
         self._last_clock = -math.inf
-        self._clock_pub = self.node.create_publisher(
-            Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-        )
+        self._clock_pub = self.node.create_publisher(Clock, interfaces.CLOCK.name, CLOCK_QOS)
         self._on_status = on_status
         for name in names:
             self.node.create_subscription(
-                _received_type(), f"/{name}/{RECEIVED_TOPIC}", self._receipt(name), RECEIVED_QOS
+                _received_type(), interfaces.RECEIVED.on(name), self._receipt(name), RECEIVED_QOS
             )
             self.node.create_subscription(
-                CarStatus, f"/{name}/status", self._status(name), STATUS_QOS_DEEP
+                CarStatus, interfaces.STATUS.on(name), self._status(name), STATUS_QOS_DEEP
             )
-        self.node.create_subscription(MasterCommand, "/master", self._master, COMMAND_SUB_QOS)
+        self.node.create_subscription(
+            MasterCommand, interfaces.MASTER.name, self._master, COMMAND_READER_QOS
+        )
         # The events executor: a receipt costs a callback, not a rebuilt wait set.
         self.executor = make_executor("events")
         self.executor.add_node(self.node)
@@ -291,9 +290,7 @@ class Lockstep:
                     if sent[car][i] and got[i] >= needed[i]:
                         self.joined.add((car, i))
                     elif sent[car][i] and (car, i) in self.joined:
-                        out.append(
-                            (f"{car} {('sensor_data', 'gps', 'camera/blocks')[i]}", (car, i))
-                        )
+                        out.append((f"{car} {INPUT_TOPICS[i].name}", (car, i)))
                 if got[MASTER_NS] >= T0_NS:
                     self.joined.add((car, MASTER))
                 if (car, MASTER) in self.joined and got[MASTER_NS] < self.master_ns:
@@ -339,12 +336,16 @@ class Lockstep:
             ]
         node = self.node
         missing += [
-            f"no {n}/sensor_hub" for n in names if not node.count_publishers(f"/{n}/sensor_data")
+            f"no {n}/sensor_hub"
+            for n in names
+            if not node.count_publishers(interfaces.SENSOR_DATA.on(n))
         ]
         missing += [
-            f"no {n}/camera" for n in followers if not node.count_publishers(f"/{n}/camera/blocks")
+            f"no {n}/camera"
+            for n in followers
+            if not node.count_publishers(interfaces.CAMERA_BLOCKS.on(n))
         ]
-        clocks = node.count_subscribers("/clock")
+        clocks = node.count_subscribers(interfaces.CLOCK.name)
         if clocks < 3 * len(names) + 1:
             missing.append(f"{clocks} of {3 * len(names) + 1} nodes on /clock")
         return missing
@@ -841,7 +842,7 @@ class Station:
         self.truth_node = rclpy.create_node("sim_truth")
         self._truth_pubs = {
             car.name: self.truth_node.create_publisher(
-                GpsData, f"/{car.name}/sim/truth", qos_profile_sensor_data
+                GpsData, interfaces.SIM_TRUTH.on(car.name), TRUTH_QOS
             )
             for car in world.cars
         }
@@ -904,7 +905,11 @@ def drive_platoon(station: Station, names: list[str], speed_mps: float) -> None:
 
 def wait_recorder(node: Any, names: list[str], timeout_s: float) -> bool:
     """The recorder subscribes to every car's topics before the cars move."""
-    topics = [f"/{n}/{t}" for n in names for t in ("status", "controller_command", "sim/truth")]
+    topics = [
+        t.on(n)
+        for n in names
+        for t in (interfaces.STATUS, interfaces.CONTROLLER_COMMAND, interfaces.SIM_TRUTH)
+    ]
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         try:

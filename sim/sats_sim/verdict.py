@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sats_car_ros.alarms import ALARM_NAMES
+from sats_car_ros.controller import RangeSource
 from sats_car_ros.safety import StopReason
 from sats_car_ros.station import REASON_NAMES
 
@@ -34,7 +35,7 @@ from sats_car_ros.station import REASON_NAMES
 PLATFORM_REASONS = frozenset(
     {StopReason.MASTER_TIMEOUT, StopReason.SENSOR_STALE, StopReason.LOOP_OVERRUN, StopReason.FAULT}
 )
-RANGE_NONE = 0  # CarStatus.RANGE_NONE
+RANGE_NONE = int(RangeSource.NONE)  # CarStatus.RANGE_NONE
 DEFAULT_BAND_M = (0.5, 3.0)
 
 
