@@ -334,7 +334,7 @@ def test_a_car_role_venv_has_the_car_only_and_runs_the_cars_nodes(
 
     from helpers.ros import SpinningNode, stop_process, wait_for
     from sats_car_msgs.msg import BlockInfo, CarStatus, ControllerCommand, SensorData
-    from sats_car_ros.controller_node import OUTPUT_QOS, STATUS_QOS
+    from sats_car_ros.qos import OUTPUT_QOS, STATUS_QOS
 
     plan = bootstrap.make_plan()
     venv = tmp_path / "car-venv"

@@ -109,7 +109,7 @@ def test_bridge_serves_car_topics_read_only(ros_context: Any) -> None:
 
     from sats_bag.schema import build_definition
     from sats_car_msgs.msg import CarStatus, GpsData
-    from sats_car_ros.controller_node import STATUS_QOS
+    from sats_car_ros.qos import STATUS_QOS
 
     port = free_port()
     proc = start_process(["sats-bag", "foxglove", "--port", str(port), "--token", TOKEN])

@@ -38,8 +38,7 @@ def test_records_every_type_latched_history_and_a_car_that_appears(
         MasterCommand,
         SensorData,
     )
-    from sats_car_ros.controller_node import COMMAND_QOS, OUTPUT_QOS, STATUS_QOS
-    from sats_car_ros.master_node import AUDIT_QOS
+    from sats_car_ros.qos import AUDIT_QOS, COMMAND_QOS, OUTPUT_QOS, STATUS_QOS
 
     side = SpinningNode(ros_context, "sats_test_bag_publisher")
     node = side.node
@@ -145,7 +144,7 @@ def test_sigkill_then_salvage_keeps_all_but_the_last_second(
     ros_context: Any, tmp_path: Path
 ) -> None:
     from sats_car_msgs.msg import ControllerCommand
-    from sats_car_ros.controller_node import OUTPUT_QOS
+    from sats_car_ros.qos import OUTPUT_QOS
 
     side = SpinningNode(ros_context, "sats_test_bag_kill")
     try:
@@ -187,7 +186,7 @@ def test_sigkill_then_salvage_keeps_all_but_the_last_second(
 
 def test_split_by_duration_and_by_size(ros_context: Any, tmp_path: Path) -> None:
     from sats_car_msgs.msg import KalmanData
-    from sats_car_ros.controller_node import OUTPUT_QOS
+    from sats_car_ros.qos import OUTPUT_QOS
 
     side = SpinningNode(ros_context, "sats_test_bag_split")
     try:
@@ -228,7 +227,7 @@ def test_bad_input_is_kept_and_never_crashes_anything(ros_context: Any, tmp_path
     from rclpy.qos import qos_profile_sensor_data
 
     from sats_car_msgs.msg import CarStatus, SensorData
-    from sats_car_ros.controller_node import STATUS_QOS
+    from sats_car_ros.qos import STATUS_QOS
 
     used = tmp_path / "used"
     used.mkdir()

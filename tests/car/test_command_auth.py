@@ -128,8 +128,8 @@ def test_rogue_publisher_is_rejected_by_a_car_with_the_key(
     from rclpy.executors import SingleThreadedExecutor
 
     from sats_car_msgs.msg import CarStatus
-    from sats_car_ros.controller_node import STATUS_QOS
     from sats_car_ros.pwm import VirtualPwm
+    from sats_car_ros.qos import STATUS_QOS
 
     pwm = VirtualPwm(tmp_path / "pwm")
     env = dict(os.environ)

@@ -33,8 +33,8 @@ class Car:
         from rclpy.qos import qos_profile_sensor_data
 
         from sats_car_msgs.msg import CarCommand, CarStatus, MasterCommand, SensorData
-        from sats_car_ros.controller_node import COMMAND_QOS, STATUS_QOS
         from sats_car_ros.pwm import VirtualPwm
+        from sats_car_ros.qos import COMMAND_QOS, STATUS_QOS
 
         self.pwm = VirtualPwm(tmp / "pwm")
         args = ["sats-controller", "--ros-args", "-r", f"__ns:={NS}"]
@@ -305,8 +305,8 @@ class SimCar:
             MasterCommand,
             SensorData,
         )
-        from sats_car_ros.controller_node import COMMAND_QOS, RECEIVED_QOS, STATUS_QOS
         from sats_car_ros.pwm import VirtualPwm
+        from sats_car_ros.qos import COMMAND_QOS, RECEIVED_QOS, STATUS_QOS
 
         self.pwm = VirtualPwm(tmp / "pwm")
         args = ["sats-controller", "--ros-args", "-r", f"__ns:={NS}", "-p", "use_sim_time:=true"]

@@ -71,7 +71,7 @@ def test_without_a_key_every_message_is_obeyed() -> None:
 ROGUE = r"""
 import sys, time, rclpy
 from sats_car_msgs.msg import MasterCommand
-from sats_car_ros.controller_node import COMMAND_QOS
+from sats_car_ros.qos import COMMAND_QOS
 rclpy.init()
 node = rclpy.create_node("rogue_master")
 pub = node.create_publisher(MasterCommand, "/master", COMMAND_QOS)
@@ -106,9 +106,9 @@ def test_rogue_master_cannot_arm_a_keyed_car_but_its_estop_is_obeyed(
     from rclpy.executors import MultiThreadedExecutor
 
     from sats_car_msgs.msg import CarStatus, SensorData
-    from sats_car_ros.controller_node import STATUS_QOS
     from sats_car_ros.master_node import MasterNode
     from sats_car_ros.pwm import VirtualPwm
+    from sats_car_ros.qos import STATUS_QOS
 
     key_file = tmp_path / "key"
     key_file.write_bytes(KEY)

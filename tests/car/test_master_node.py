@@ -178,7 +178,7 @@ def test_parameter_values_reach_exactly_the_chosen_car(fleet: Fleet) -> None:
 def test_audit_is_published_for_the_bags(fleet: Fleet) -> None:
     from std_msgs.msg import String
 
-    from sats_car_ros.master_node import AUDIT_QOS
+    from sats_car_ros.qos import AUDIT_QOS
 
     got: list[Any] = []
     fleet.side.node.create_subscription(String, "/station/audit", got.append, AUDIT_QOS)

@@ -31,8 +31,8 @@ class Bench:
         from rclpy.qos import qos_profile_sensor_data
 
         from sats_car_msgs.msg import CarStatus, SensorData
-        from sats_car_ros.controller_node import STATUS_QOS
         from sats_car_ros.pwm import VirtualPwm
+        from sats_car_ros.qos import STATUS_QOS
 
         self.pwm = VirtualPwm(tmp / "pwm")
         self.side = SpinningNode(context, "sats_test_bench")
@@ -110,7 +110,7 @@ def test_a_transient_local_reader_refuses_a_volatile_writer(ros_context: Any) ->
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from sats_car_msgs.msg import MasterCommand
-    from sats_car_ros.controller_node import COMMAND_SUB_QOS
+    from sats_car_ros.qos import COMMAND_READER_QOS
 
     node = SpinningNode(ros_context, "sats_test_qos")
     try:
@@ -120,7 +120,7 @@ def test_a_transient_local_reader_refuses_a_volatile_writer(ros_context: Any) ->
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
         node.node.create_subscription(MasterCommand, "/qos_old", lambda _: None, latched)
-        node.node.create_subscription(MasterCommand, "/qos_new", lambda _: None, COMMAND_SUB_QOS)
+        node.node.create_subscription(MasterCommand, "/qos_new", lambda _: None, COMMAND_READER_QOS)
         old = node.node.create_publisher(MasterCommand, "/qos_old", 10)
         new = node.node.create_publisher(MasterCommand, "/qos_new", 10)
         assert wait_for(lambda: new.get_subscription_count() == 1, 10.0)

@@ -124,9 +124,8 @@ def main() -> int:
     from std_msgs.msg import String
 
     from sats_car_msgs.msg import Block, BlockInfo, CarCommand, GpsData, MasterCommand, SensorData
-    from sats_car_ros.controller_node import COMMAND_QOS
-    from sats_car_ros.master_node import AUDIT_QOS
     from sats_car_ros.pwm import VirtualPwm
+    from sats_car_ros.qos import AUDIT_QOS, COMMAND_QOS
     from sats_car_ros.track import track_file
     from sats_sim.fast import FastSim, Scenario
     from sats_sim.sensors import Reading

@@ -40,7 +40,7 @@ def count_topics(side: SpinningNode, car: str) -> dict[str, list[Any]]:
     from rclpy.qos import qos_profile_sensor_data
 
     from sats_car_msgs.msg import BlockInfo, CarStatus, ControllerCommand, SensorData
-    from sats_car_ros.controller_node import OUTPUT_QOS, STATUS_QOS
+    from sats_car_ros.qos import OUTPUT_QOS, STATUS_QOS
 
     got: dict[str, list[Any]] = {}
     for topic, kind, qos in (

@@ -185,14 +185,14 @@ def test_the_stations_own_parameters_cannot_be_set_from_outside(ros_context: Any
     from rclpy.parameter_client import AsyncParameterClient
 
     from sats_car_msgs.msg import MasterCommand
-    from sats_car_ros.controller_node import COMMAND_SUB_QOS
     from sats_car_ros.master_node import MasterNode
+    from sats_car_ros.qos import COMMAND_READER_QOS
 
     master = MasterNode(context=ros_context)
     probe = Probe(ros_context, "station_param_probe")
     beats: list[float] = []
     probe.node.create_subscription(
-        MasterCommand, "/master", lambda m: beats.append(time.monotonic()), COMMAND_SUB_QOS
+        MasterCommand, "/master", lambda m: beats.append(time.monotonic()), COMMAND_READER_QOS
     )
     client = AsyncParameterClient(probe.node, "/master")
     spun = Spun(ros_context, probe.node, master)

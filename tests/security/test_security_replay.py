@@ -114,15 +114,15 @@ def test_recorded_commands_across_three_station_restarts_are_refused_by_a_real_c
     import rclpy
 
     from sats_car_msgs.msg import CarCommand
-    from sats_car_ros.controller_node import COMMAND_SUB_QOS
     from sats_car_ros.master_node import MasterNode
+    from sats_car_ros.qos import COMMAND_READER_QOS
 
     key = key_file(tmp_path)
     car = controller(tmp_path, "bb1", key=key)  # the default window, 30 s
     probe = Probe(ros_context)
     recorded: list[Any] = []
     probe.node.create_subscription(CarCommand, "/bb1/car_command", recorded.append,
-                                   COMMAND_SUB_QOS)  # fmt: skip
+                                   COMMAND_READER_QOS)  # fmt: skip
     replayer = probe.node.create_publisher(CarCommand, "/bb1/car_command", 10)
     spun = Spun(ros_context, probe.node)
     car2 = None

@@ -75,8 +75,8 @@ FAKE = r"""
 import json, sys, time, rclpy
 from std_msgs.msg import String
 from sats_car_msgs.msg import CarStatus
-from sats_car_ros.controller_node import STATUS_QOS
-from sats_car_ros.master_node import AUDIT_QOS
+from sats_car_ros.qos import STATUS_QOS
+from sats_car_ros.qos import AUDIT_QOS
 rclpy.init()
 fake = rclpy.create_node("fake_status")
 evil = rclpy.create_node("controller", namespace="/evil_car")

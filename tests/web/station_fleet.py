@@ -63,9 +63,8 @@ class Fleet:
         from std_msgs.msg import String
 
         from sats_car_msgs.msg import CarCommand, CarStatus, SensorData
-        from sats_car_ros.controller_node import COMMAND_SUB_QOS, STATUS_QOS
-        from sats_car_ros.master_node import AUDIT_QOS
         from sats_car_ros.pwm import VirtualPwm
+        from sats_car_ros.qos import AUDIT_QOS, COMMAND_READER_QOS, STATUS_QOS
 
         self.pwm = {c: VirtualPwm(tmp / c) for c in CARS}
         # The timeouts are relaxed from the car defaults (0.5 s master, 0.1 s sensor, 10 ticks):
@@ -113,7 +112,7 @@ class Fleet:
         self.commands: dict[str, Any] = {}
         for car in CARS:
             node.create_subscription(
-                CarCommand, f"/{car}/car_command", self._command_cb(car), COMMAND_SUB_QOS
+                CarCommand, f"/{car}/car_command", self._command_cb(car), COMMAND_READER_QOS
             )
         # Each car's own status, read directly: whether it hears /master and gets sensor data.
         self.car_status: dict[str, Any] = {}
@@ -155,7 +154,7 @@ class Fleet:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         from sats_car_msgs.msg import SensorData
-        from sats_car_ros.controller_node import OUTPUT_QOS
+        from sats_car_ros.qos import OUTPUT_QOS
 
         diag_pub = self.side.node.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         frames = 0

@@ -165,11 +165,11 @@ def test_a_taken_port_fails_before_any_master_is_published(ros_context: Any) -> 
     # publishes master_on=false at start, which would e-stop every car.
     from helpers.ros import SpinningNode
     from sats_car_msgs.msg import MasterCommand
-    from sats_car_ros.controller_node import COMMAND_SUB_QOS
+    from sats_car_ros.qos import COMMAND_READER_QOS
 
     side = SpinningNode(ros_context, "sats_test_listener")
     heard: list[Any] = []
-    side.node.create_subscription(MasterCommand, "/master", heard.append, COMMAND_SUB_QOS)
+    side.node.create_subscription(MasterCommand, "/master", heard.append, COMMAND_READER_QOS)
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()

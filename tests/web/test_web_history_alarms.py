@@ -33,7 +33,7 @@ class AlarmingCar:
         import rclpy
 
         from sats_car_msgs.msg import CarStatus
-        from sats_car_ros.controller_node import STATUS_QOS
+        from sats_car_ros.qos import STATUS_QOS
 
         self.node = rclpy.create_node("controller", namespace="/bb5", context=context)
         self._pub = self.node.create_publisher(CarStatus, "status", STATUS_QOS)

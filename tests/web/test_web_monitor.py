@@ -87,7 +87,7 @@ def test_page_shows_the_alarm_bits_and_the_monitors_verdict(
 
     from helpers.ros import start_process, stop_process, wait_for
     from sats_car_msgs.msg import CarStatus
-    from sats_car_ros.controller_node import STATUS_QOS
+    from sats_car_ros.qos import STATUS_QOS
 
     station = start_process(
         # --insecure: the "cars" here are this process's status publishers, without a key.

@@ -52,7 +52,7 @@ def test_a_station_is_keyed_by_default_and_names_what_is_no_car(
     import rclpy
 
     from sats_car_msgs.msg import CarStatus
-    from sats_car_ros.controller_node import STATUS_QOS
+    from sats_car_ros.qos import STATUS_QOS
 
     station = Station([], tmp_path)
     evil = rclpy.create_node("controller", namespace="/evil_car", context=ros_context)

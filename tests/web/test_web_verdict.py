@@ -28,8 +28,8 @@ def test_page_shows_the_verdict_and_the_blind_stop(ros_context: Any, tmp_path: P
     from station_fleet import CHROMIUM, CHROMIUM_ARGS
 
     from sats_car_msgs.msg import CarStatus
-    from sats_car_ros.controller_node import STATUS_QOS
     from sats_car_ros.master_node import MasterNode
+    from sats_car_ros.qos import STATUS_QOS
     from sats_web.server import BackgroundStation
 
     master = MasterNode(context=ros_context)
