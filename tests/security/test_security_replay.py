@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -22,11 +23,40 @@ from sats_car_ros.auth import CommandSigner, CommandVerifier, MasterSigner, Mast
 from sats_car_ros.control import Mode
 
 S = 1_000_000_000  # ns per second
+COUNTS = ("commands_accepted", *(f"commands_rejected_{r}" for r in CommandVerifier.REASONS))
 
 
 def go(v: float) -> dict[str, Any]:
     return dataclasses.asdict(Mode(hl_active=True, ll_active=True, vel_mode=True,
                                    command_velocity=v))  # fmt: skip
+
+
+def settled_counts(
+    probe: Probe, car: str, timeout_s: float = 30.0
+) -> tuple[dict[str, int], list[tuple[str, dict[str, int]]]]:
+    """``car``'s command counts once they have stopped moving, with the reports seen.
+
+    Settled: two successive diagnostics that agree, both published after this call (the
+    report held when it starts may predate the last command sent). A car reports once a
+    second, and a station sends a push's command more than once (it re-sends its current
+    command to each subscriber it matches, and a match handled after the push's own send
+    counts): a count taken as soon as it had reached one per push could still be short of the
+    last station's commands, which the next report added (seen as 4 then 6, and 3 then 5,
+    in 3 of 15 runs beside two CPU burners, load 8-10: two commands per station there).
+    """
+    seen: list[tuple[str, dict[str, int]]] = []
+    start = probe.diagnostics.get(car, {}).get("ticks")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        diag = dict(probe.diagnostics.get(car, {}))
+        ticks = diag.get("ticks")
+        if ticks is not None and ticks != start and (not seen or seen[-1][0] != ticks):
+            counts = {k: int(diag.get(k, "-1")) for k in COUNTS}
+            if seen and seen[-1][1] == counts:
+                return counts, seen
+            seen.append((ticks, counts))
+        time.sleep(0.02)
+    raise AssertionError(f"the command counts of {car} never settled in {timeout_s} s: {seen}")
 
 
 def test_alternating_replays_of_two_recorded_sessions_are_refused() -> None:
@@ -141,8 +171,11 @@ def test_recorded_commands_across_three_station_restarts_are_refused_by_a_real_c
                 station.close()
         sessions = {read_tag(m.header.frame_id).session for m in recorded}  # type: ignore[union-attr]
         assert len(sessions) == 3, sessions
-        assert wait_for(lambda: probe.count("bb1", "commands_accepted") >= 3, 10.0)
-        accepted = probe.count("bb1", "commands_accepted")
+        # What the car took from the stations: every one of their commands, refused none.
+        counts, reports = settled_counts(probe, "bb1")
+        accepted = counts["commands_accepted"]
+        heard = Counter(read_tag(m.header.frame_id).session for m in recorded)  # type: ignore[union-attr]
+        assert accepted >= 3 and sum(counts.values()) == accepted, (counts, heard, reports)
         # The probe's alternating replays, and every recording once more.
         sessions_of = [read_tag(m.header.frame_id) for m in recorded]
         newest = sessions_of[-1].session  # type: ignore[union-attr]
@@ -161,8 +194,17 @@ def test_recorded_commands_across_three_station_restarts_are_refused_by_a_real_c
             want,
             sorted(probe.diagnostics.get("bb1", {}).items()),
         )
-        assert probe.count("bb1", "commands_accepted") == accepted  # not one obeyed
-        assert probe.count("bb1", "commands_rejected_old_session") >= 10
+        after = {k: probe.count("bb1", k) for k in COUNTS}
+        # Not one obeyed, each refused once.
+        assert after["commands_accepted"] == accepted and refused() == want, (
+            f"{after['commands_accepted'] - accepted} of {want} replays accepted, "
+            f"{refused()} refused",
+            counts,
+            after,
+            heard,
+            reports,
+        )
+        assert after["commands_rejected_old_session"] >= 10, after
 
         # The car restarts: it has heard no session at all now, only its window protects it.
         stop(car)
