@@ -34,6 +34,7 @@ from sats_car_ros.motor_fit import (
     StepProgramme,
     esc_pwm,
     sample_times,
+    stamps_unusable,
 )
 from sats_car_ros.qos import COMMAND_QOS, profile
 from sats_car_ros.stop_request import StopRequest
@@ -269,7 +270,14 @@ class CarRun:
             raise CharacterisationError(
                 f"only {len(self.receive_s)} sensor samples arrived during the run"
             )
-        times = sample_times(np.asarray(self.receive_s), np.asarray(self.stamp_ns, dtype=np.int64))
+        receive, stamps = np.asarray(self.receive_s), np.asarray(self.stamp_ns, dtype=np.int64)
+        unusable = stamps_unusable(receive, stamps)
+        self.options.log(
+            f"sample times: arrival on this machine ({unusable})"
+            if unusable
+            else "sample times: the car's header stamps"
+        )
+        times = sample_times(receive, stamps)
         times = times - t0
         # Each sample gets the command in effect at its (mapped) time, not at its arrival.
         programme = self.programme

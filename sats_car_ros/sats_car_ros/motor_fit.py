@@ -514,27 +514,47 @@ def percent_errors(
 # -- recordings from a car ------------------------------------------------------------------
 
 
+def stamps_unusable(receive_s: FloatArray, stamp_ns: npt.NDArray[np.int64]) -> str:
+    """Why the header stamps cannot time a record (see ``sample_times``); '' when they can.
+
+    The clocks' rates are compared on the least-delayed sample of each end (the first and the
+    last quarter of the record), not on the first and last samples: a receiver that was held
+    up at either end (a loaded machine: a second's samples taken in one go) delays those
+    samples, not its clock.
+    """
+    if receive_s.size < 2 or stamp_ns.shape != receive_s.shape:
+        return "no stamp per sample"
+    if not bool(np.all(stamp_ns > 0)):
+        return "unset stamps"
+    if not bool(np.all(np.diff(stamp_ns) > 0)):
+        return "stamps not increasing"
+    stamp_rel = (stamp_ns - stamp_ns[0]).astype(np.float64) * 1e-9  # no epoch-size rounding
+    delay = receive_s - stamp_rel
+    quarter = max(1, receive_s.size // 4)
+    first = int(np.argmin(delay[:quarter]))
+    last = receive_s.size - quarter + int(np.argmin(delay[-quarter:]))
+    span_s = float(stamp_rel[last] - stamp_rel[first])
+    if span_s <= 0.0:
+        return "stamps not increasing"
+    rate = float(receive_s[last] - receive_s[first]) / span_s
+    if not abs(rate - 1.0) < 0.05:
+        return f"the stamps' clock runs at {rate:.3f}x ours"
+    return ""
+
+
 def sample_times(receive_s: FloatArray, stamp_ns: npt.NDArray[np.int64]) -> FloatArray:
     """Sample times on the local clock: header stamps shifted onto it when they are usable.
 
     The stamps (integer ns, set on the car when the frame was decoded) are evenly spaced, but on
-    the car's clock; the receive times are on ours but carry network jitter. When every stamp
-    is set, increasing and runs at our clock's rate (within 5%), the stamps are shifted by the
-    smallest receive − stamp difference (the least-delayed sample); otherwise the receive times
-    are used.
+    the car's clock; the receive times are on ours but carry network jitter and the receiver's
+    own delays. When every stamp is set, increasing and runs at our clock's rate (within 5%,
+    judged between the least-delayed samples of the record's two ends: ``stamps_unusable``),
+    the stamps are shifted by the smallest receive − stamp difference (the least-delayed
+    sample); otherwise the receive times are used.
     """
-    if receive_s.size < 2 or stamp_ns.shape != receive_s.shape:
+    if stamps_unusable(receive_s, stamp_ns):
         return receive_s
-    stamp_rel = (stamp_ns - stamp_ns[0]).astype(np.float64) * 1e-9  # no epoch-size rounding
-    span_r = float(receive_s[-1] - receive_s[0])
-    usable = (
-        bool(np.all(stamp_ns > 0))
-        and bool(np.all(np.diff(stamp_ns) > 0))
-        and span_r > 0.0
-        and abs(float(stamp_rel[-1]) / span_r - 1.0) < 0.05
-    )
-    if not usable:
-        return receive_s
+    stamp_rel = (stamp_ns - stamp_ns[0]).astype(np.float64) * 1e-9
     return np.asarray(stamp_rel + float(np.min(receive_s - stamp_rel)), dtype=np.float64)
 
 

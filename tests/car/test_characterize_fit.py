@@ -25,6 +25,7 @@ from sats_car_ros.motor_fit import (
     sample_times,
     segments,
     simulate_programme,
+    stamps_unusable,
 )
 
 # The thesis' Matlab simulator (Appendix C): a = diag(−2.7, −2.6), b = diag(0.8, 0.77),
@@ -179,6 +180,55 @@ def test_sample_times_shift_good_stamps_and_fall_back_to_receive_times() -> None
     np.testing.assert_array_equal(sample_times(receive, unset), receive)
     sim_time = stamps[0] + np.arange(100, dtype=np.int64) * 40_000_000  # a clock at 2x speed
     np.testing.assert_array_equal(sample_times(receive, sim_time), receive)
+
+
+def held_up(receive: np.ndarray, first: int, last: int, at: float) -> np.ndarray:
+    """``receive`` with samples ``first..last-1`` taken in one go at ``at`` (a receiver that
+    did not run meanwhile: a loaded machine), 0.1 ms apart."""
+    out = receive.copy()
+    out[first:last] = at + np.arange(last - first) * 1e-4
+    return out
+
+
+def test_sample_times_keep_the_stamps_when_the_receiver_was_held_up_at_an_end() -> None:
+    """A run on a loaded machine (2 cores, load 9): the tool got its first 26 samples in one go
+    0.52 s late. Judged on the first and last samples the clocks ran 5.5 % apart, the stamps
+    were dropped for the arrival times and the fit of the stand-in car's motors was off by
+    4.8 % (test_characterize_ros allows 10 % and failed once; 18 % below with two more
+    hold-ups). Judged on the least-delayed sample of either end, the clocks agree."""
+    n = 390  # 7.8 s at 50 Hz: the ROS test's short programme
+    stamps = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 20_000_000
+    jitter = np.tile([0.004, 0.0, 0.011, 0.002], n // 4 + 1)[:n]
+    receive = 50.0 + np.arange(n) * 0.02 + 0.003 + jitter
+    start = held_up(receive, 0, 26, receive[26] - 0.005)  # the first sample 0.515 s late
+    end = held_up(receive, n - 23, n, receive[-1] + 0.45)  # the last 0.45 s late
+    for late in (start, end):
+        assert stamps_unusable(late, stamps) == ""
+        got = sample_times(late, stamps)
+        np.testing.assert_allclose(np.diff(got), 0.02, rtol=1e-9)
+        assert got[0] == pytest.approx(50.003)
+    # A clock that really runs at another rate is still refused, wherever it is judged.
+    fast = stamps[0] + np.arange(n, dtype=np.int64) * 21_200_000  # 6 % fast
+    assert stamps_unusable(receive, fast) == "the stamps' clock runs at 0.943x ours"
+    np.testing.assert_array_equal(sample_times(start, fast), start)
+    assert stamps_unusable(receive, np.zeros(n, dtype=np.int64)) == "unset stamps"
+    assert stamps_unusable(receive, stamps[::-1].copy()) == "stamps not increasing"
+
+
+def test_a_run_taken_in_bunches_is_fitted_from_its_stamps() -> None:
+    """The same through the fit: a short programme whose samples arrived in bunches (the
+    start 0.52 s late, two more of 0.3 s) fits as well as its stamps allow: timed by arrival
+    it was off by 18 %."""
+    programme = StepProgramme((0.5, 0.3, 0.4), 2.0)
+    rec = simulate_programme(THESIS_LEFT, THESIS_RIGHT, programme)
+    stamps = (1_700_000_000_000_000_000 + np.round(rec.t * 1e9)).astype(np.int64)
+    receive = 50.0 + rec.t + 0.003
+    for first, last in ((0, 26), (40, 55), (140, 155)):
+        receive = held_up(receive, first, last, receive[last] - 0.005)
+    times = sample_times(receive, stamps) - 50.0
+    timed = Recording(times, rec.pwm_l, rec.pwm_r, rec.v_l, rec.v_r, rec.change_times)
+    errors = percent_errors(fit_recording(timed, settle_window_s=0.5), THESIS_LEFT, THESIS_RIGHT)
+    assert max_error(errors) < 0.5, errors
 
 
 def test_recording_csv_round_trip(tmp_path: Path) -> None:
