@@ -62,13 +62,13 @@ class StandInCar:
         from sats_car_msgs.msg import CarCommand, CarStatus, SensorData
 
         self.node = rclpy.create_node("stand_in_car", namespace=car, context=context)
+        self.last_ns = self.node.get_clock().now().nanoseconds
         self.commands: list[Any] = []
         self.armed = armed
         self.stop_detail = stop_detail
         self.disarm_after_motion_s = disarm_after_motion_s
         self.first_motion: float | None = None
         self.v = [0.0, 0.0]
-        self.last_tick = time.monotonic()
         self._lock = threading.Lock()
         command_qos = QoSProfile(
             depth=1,
@@ -98,13 +98,40 @@ class StandInCar:
         with self._lock:
             self.commands.append(msg)
 
+    def _pwm(self, cmd: Any) -> tuple[float, float]:
+        if cmd is None or not cmd.pwm_mode or not self.armed:
+            return (0.0, 0.0)
+        return (float(cmd.pwm_l), float(cmd.pwm_r))
+
     def _tick(self) -> None:
         now = time.monotonic()
-        dt, self.last_tick = now - self.last_tick, now
+        stamp = self.node.get_clock().now()  # the instant of the speeds below
+        start_ns, end_ns = self.last_ns, stamp.nanoseconds
+        self.last_ns = end_ns
         with self._lock:
-            cmd = self.commands[-1] if self.commands else None
-        pwm = (cmd.pwm_l, cmd.pwm_r) if cmd is not None and cmd.pwm_mode and self.armed else (0, 0)
-        if any(pwm) and self.first_motion is None:
+            commands = list(self.commands)
+        # The motors see each command from the instant the tool sent it (its header stamp, on
+        # this machine's clock), not from the tick that read it: how late this test's thread
+        # ran on a loaded machine is no dead time of the motors (it moved the fit by up to
+        # 7.6 % at load 13-15). A command that came after a tick had passed its stamp counts
+        # from that tick on.
+        held, changes = None, []
+        for cmd in commands:  # in the order sent (one reliable writer)
+            sent_ns = cmd.header.stamp.sec * 1_000_000_000 + cmd.header.stamp.nanosec
+            if sent_ns <= start_ns:
+                held = cmd
+            elif sent_ns <= end_ns:
+                changes.append((sent_ns, cmd))
+        t_ns = start_ns
+        for until_ns, nxt in [*changes, (end_ns, None)]:
+            pwm = self._pwm(held)
+            dt = (until_ns - t_ns) * 1e-9
+            for i, params in enumerate((THESIS_LEFT, THESIS_RIGHT)):
+                # Exact first-order step with the command held (the ESC's view).
+                v_ss = params.steady_state_speed(pwm[i])
+                self.v[i] = v_ss + (self.v[i] - v_ss) * math.exp(params.a * dt)
+            t_ns, held = until_ns, nxt if nxt is not None else held
+        if any(self._pwm(held)) and self.first_motion is None:
             self.first_motion = now
         if (
             self.disarm_after_motion_s is not None
@@ -112,12 +139,8 @@ class StandInCar:
             and now - self.first_motion > self.disarm_after_motion_s
         ):
             self.armed, self.stop_detail = False, "e-stop from the station"
-        for i, params in enumerate((THESIS_LEFT, THESIS_RIGHT)):
-            # Exact first-order step over the tick with the command held (the ESC's view).
-            v_ss = params.steady_state_speed(float(pwm[i]))
-            self.v[i] = v_ss + (self.v[i] - v_ss) * math.exp(params.a * dt)
         msg = self._sensor_msg()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.header.stamp = stamp.to_msg()
         msg.left.velocity, msg.right.velocity = self.v
         self.sensor_pub.publish(msg)
 
@@ -208,10 +231,22 @@ def test_full_run_on_a_stand_in_car(ros_context: Any, tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     truth = {**THESIS_LEFT.to_yaml_dict("L"), **THESIS_RIGHT.to_yaml_dict("R")}
+    # The samples are timed by the stand-in's stamps (its clock is ours), not by when they
+    # arrived: a tool held up on a loaded machine takes samples late and in bunches; timed by
+    # arrival (1 of 20 runs beside two CPU burners, its first sample 0.52 s late) the fit was
+    # off by 4.8 %, and by 18 % with two more hold-ups (test_characterize_fit).
+    assert "sample times: the car's header stamps" in out.stderr, out.stderr
     # Over DDS on a loaded machine the samples jitter; 10% here, the 5% accuracy is shown
     # without transport in test_characterize_fit.py.
+    fits = {
+        side: {k: report[side][k] for k in ("time_constant_s", "delay_s", "gain_m_per_s",
+                                             "steady_state_speeds", "fit_rms_m_per_s")}
+        for side in ("left", "right")
+    }  # fmt: skip
     for key, value in truth.items():
-        assert report["yaml"][key] == pytest.approx(value, rel=0.10), key
+        assert report["yaml"][key] == pytest.approx(value, rel=0.10), (
+            key, report["yaml"], fits, report["samples"], out.stderr
+        )  # fmt: skip
     seen = car.pwm_seen()
     assert seen[0] == (True, 0.0, 0.0)  # neutral PWM mode first, while waiting for arming
     levels = {round(p_l, 3) for mode, p_l, p_r in seen if mode and p_l == p_r}
