@@ -31,6 +31,11 @@ def go(v: float) -> dict[str, Any]:
                                    command_velocity=v))  # fmt: skip
 
 
+def nonzero(counts: dict[str, int]) -> dict[str, int]:
+    """The counts that are not 0, without their ``commands_`` prefix (for messages)."""
+    return {k.removeprefix("commands_"): v for k, v in counts.items() if v}
+
+
 def settled_counts(
     probe: Probe, car: str, timeout_s: float = 30.0
 ) -> tuple[dict[str, int], list[tuple[str, dict[str, int]]]]:
@@ -162,11 +167,19 @@ def test_recorded_commands_across_three_station_restarts_are_refused_by_a_real_c
             station = Spun(ros_context, master)
             try:
                 assert wait_for(lambda m=master: "bb1" in m.discover(), 30.0), "no car"
+                taken = settled_counts(probe, "bb1")[0]["commands_accepted"]  # the others'
                 before = len(recorded)
                 pushed = master.push({"vel_mode": True, "command_velocity": 0.5 + k}, ["bb1"],
                                      "test").result(timeout=30)  # fmt: skip
                 assert pushed["bb1"]["result"] == "applied", pushed
                 assert wait_for(lambda b=before: len(recorded) > b, 10.0)
+                # The station stays until the car has taken its command: "applied" says that
+                # some reader of car_command was matched, which may be this recorder alone
+                # (the car's reader, matched later, gets the station's re-send if the station
+                # still runs: at load 15 one station was gone first, the car took 2 in all).
+                assert wait_for(
+                    lambda t=taken: probe.count("bb1", "commands_accepted") > t, 10.0
+                ), f"station {k}: the car took none of its commands: {probe.diagnostics.get('bb1')}"
             finally:
                 station.close()
         sessions = {read_tag(m.header.frame_id).session for m in recorded}  # type: ignore[union-attr]
@@ -175,7 +188,10 @@ def test_recorded_commands_across_three_station_restarts_are_refused_by_a_real_c
         counts, reports = settled_counts(probe, "bb1")
         accepted = counts["commands_accepted"]
         heard = Counter(read_tag(m.header.frame_id).session for m in recorded)  # type: ignore[union-attr]
-        assert accepted >= 3 and sum(counts.values()) == accepted, (counts, heard, reports)
+        assert accepted >= 3 and sum(counts.values()) == accepted, (
+            f"accepted {accepted}, {nonzero(counts)}; the recorder heard {dict(heard)}; "
+            f"the car's reports: {[(t, nonzero(c)) for t, c in reports]}"
+        )
         # The probe's alternating replays, and every recording once more.
         sessions_of = [read_tag(m.header.frame_id) for m in recorded]
         newest = sessions_of[-1].session  # type: ignore[union-attr]
@@ -198,13 +214,11 @@ def test_recorded_commands_across_three_station_restarts_are_refused_by_a_real_c
         # Not one obeyed, each refused once.
         assert after["commands_accepted"] == accepted and refused() == want, (
             f"{after['commands_accepted'] - accepted} of {want} replays accepted, "
-            f"{refused()} refused",
-            counts,
-            after,
-            heard,
-            reports,
+            f"{refused()} refused; before the replays {nonzero(counts)}, after {nonzero(after)}; "
+            f"the recorder heard {dict(heard)}; the car's reports before the replays: "
+            f"{[(t, nonzero(c)) for t, c in reports]}"
         )
-        assert after["commands_rejected_old_session"] >= 10, after
+        assert after["commands_rejected_old_session"] >= 10, nonzero(after)
 
         # The car restarts: it has heard no session at all now, only its window protects it.
         stop(car)
