@@ -142,7 +142,9 @@ def test_plain_publisher_estops_arms_and_commands_the_car(ros_context: Any, tmp_
         time.sleep(0.3)
         client.send("beat on")  # off -> on: armed
         assert wait_for(bench.moving, 5.0), f"not driving: {bench.pwm.read_duty_ns()}"
-        assert bench.status().armed
+        # The tick writes the PWM file before it publishes its status, and the file is read
+        # at once while the status still crosses DDS: the armed status follows within a tick.
+        assert wait_for(lambda: bench.status().armed, 1.0), bench.status()
         t0 = time.monotonic()
         client.send("beat off")  # the e-stop
         assert wait_for(bench.neutral, 1.0) and time.monotonic() - t0 < 0.25
