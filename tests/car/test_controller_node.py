@@ -146,7 +146,8 @@ def test_arming_driving_and_every_stop_rule(car: Car) -> None:
 
     car.arm()
     assert wait_for(car.moving, 3.0), f"armed car does not drive: {car.duty()}"
-    assert car.status().armed
+    # The PWM file is written before the tick's status crosses DDS (test_standard_tools).
+    assert wait_for(lambda: car.status().armed, 1.0), car.why()
 
     # E-stop: neutral at the next tick (well within 250 ms here).
     car.master_on = False
