@@ -162,7 +162,7 @@ class TrackGeometry:
         """(east, north, heading deg clockwise from north) at arc length ``s_m`` (wrapped on a
         closed path, clamped to the ends of an open one)."""
         s = s_m % self.length_m if self.closed else min(max(s_m, 0.0), self.length_m)
-        i = int(np.clip(np.searchsorted(self._arc0, s, side="right") - 1, 0, self._len.size - 1))
+        i = min(max(int(np.searchsorted(self._arc0, s, side="right")) - 1, 0), self._len.size - 1)
         u = (s - self._arc0[i]) / self._len[i] if self._len[i] > 0 else 0.0
         heading = math.degrees(math.atan2(self._de[i], self._dn[i])) % 360.0
         return (
@@ -266,7 +266,9 @@ class FleetMap:
         self.track_error = ""
         self._frame: LocalFrame | None = None
         self._cars: dict[str, _Car] = {}
-        self._odometry_arrays: dict[int, FloatArray] = {}  # within one ``place``
+        # Arrays built from a car's deques, once per ``place`` (they do not change within
+        # one): every follower hung on one anchor reads the same ones.
+        self._arrays: dict[tuple[str, int], FloatArray] = {}
         self._trail_arrays: dict[str, tuple[FloatArray, FloatArray]] = {}  # within one too
 
     # Inputs ---------------------------------------------------------------------------------
@@ -355,10 +357,30 @@ class FleetMap:
         """The car's odometry as an array (stamp s, wheel distance m), None before any."""
         if len(car.odometry) < 1:
             return None
-        odo = self._odometry_arrays.get(id(car))
-        if odo is None:  # once per car and ``place``: the odometry does not change within
-            odo = self._odometry_arrays[id(car)] = np.asarray(car.odometry, dtype=np.float64)
+        odo = self._arrays.get(("odometry", id(car)))
+        if odo is None:
+            odo = self._arrays["odometry", id(car)] = np.asarray(car.odometry, dtype=np.float64)
         return odo
+
+    def _fixes(self, car: _Car) -> FloatArray:
+        """The car's fixes as an array (the columns of ``_Car.fixes``)."""
+        fixes = self._arrays.get(("fixes", id(car)))
+        if fixes is None:
+            fixes = self._arrays["fixes", id(car)] = np.asarray(car.fixes, dtype=np.float64)
+        return fixes
+
+    def _wheel_at(self, car: _Car, when: float) -> float:
+        """``_wheels_at`` for one instant (most calls: numpy's per-call cost dominates)."""
+        odo = self._odometry(car)
+        if odo is None:
+            return 0.0
+        t0, t1 = odo[0, 0], odo[-1, 0]
+        speed = car.status[1] if car.status is not None else 0.0
+        if when < t0:
+            return float(odo[0, 1] - speed * (t0 - when))
+        if when > t1:
+            return float(odo[-1, 1] + speed * (when - t1))
+        return float(np.interp(when, odo[:, 0], odo[:, 1]))
 
     def _wheels_at(self, car: _Car, when: FloatArray) -> FloatArray:
         """The car's wheel distance (metres since its odometry began) at each of ``when``."""
@@ -378,15 +400,13 @@ class FleetMap:
 
     def _distance_since(self, car: _Car, t_from: FloatArray, t_to: float) -> FloatArray:
         """Wheel distance covered between each of ``t_from`` and ``t_to``, metres."""
-        result: FloatArray = self._wheels_at(car, np.array([t_to]))[0] - self._wheels_at(
-            car, t_from
-        )
+        result: FloatArray = self._wheel_at(car, t_to) - self._wheels_at(car, t_from)
         return result
 
     def _by_gps(self, name: str, car: _Car) -> Placement | None:
         if not car.fixes:
             return None
-        fixes = np.asarray(car.fixes, dtype=np.float64)
+        fixes = self._fixes(car)
         newest = float(fixes[-1, 0])
         at = car.status[0] if car.status is not None else newest
         if at - newest > FIX_FRESH_S:
@@ -436,7 +456,7 @@ class FleetMap:
         track = self.track
         assert track is not None
         t, yaw, arc, right = window[:, 0], window[:, 3], window[:, 4], window[:, 5]
-        j = int(np.clip(np.searchsorted(t, when, side="right") - 1, 0, t.size - 1))
+        j = min(max(int(np.searchsorted(t, when, side="right")) - 1, 0), t.size - 1)
         tangent = float(track.tangent_deg(np.array([arc[j]]))[0])
         sign = 1.0 if math.cos(math.radians(heading_deg - tangent)) >= 0.0 else -1.0
         if track.closed:  # unwrapped around the fix nearest ``when``, across the start line
@@ -476,7 +496,7 @@ class FleetMap:
         more."""
         car = self._cars.get(ahead_name)
         if car is not None and ahead.source == "gps" and self.track is not None and car.fixes:
-            fixes = np.asarray(car.fixes, dtype=np.float64)
+            fixes = self._fixes(car)
             if np.all(np.isfinite(fixes[:, 4])):
                 return self._reckoned_back(car, fixes, stamp_s, back_m)
         if car is None or not car.trail:
@@ -491,7 +511,7 @@ class FleetMap:
             cached = self._trail_arrays[ahead_name] = (points, self._wheels_at(car, points[:, 0]))
         points, wheels = cached
         # Falls as t grows.
-        ahead_by = self._wheels_at(car, np.array([stamp_s]))[0] - wheels
+        ahead_by = self._wheel_at(car, stamp_s) - wheels
         behind = np.flatnonzero(ahead_by >= back_m)
         if not behind.size or behind[-1] == points.shape[0] - 1:
             return None
@@ -516,8 +536,10 @@ class FleetMap:
         odo = self._odometry(car)
         if odo is None:
             return None
-        target = float(self._wheels_at(car, np.array([stamp_s]))[0]) - back_m
-        wheels = np.maximum.accumulate(odo[:, 1])  # a car backing up: its first passage
+        target = self._wheel_at(car, stamp_s) - back_m
+        wheels = self._arrays.get(("passage", id(car)))
+        if wheels is None:  # a car backing up: its first passage
+            wheels = self._arrays["passage", id(car)] = np.maximum.accumulate(odo[:, 1])
         if target < wheels[0]:
             return None
         when = float(np.interp(target, wheels, odo[:, 0]))
@@ -544,8 +566,8 @@ class FleetMap:
         if car.range_anchor != key:
             samples.clear()  # another anchor, or its distances started again
             car.range_anchor = key
-        anchor_now = float(self._wheels_at(anchor, np.array([stamp]))[0])
-        own_now = float(self._wheels_at(car, np.array([stamp]))[0])
+        anchor_now = self._wheel_at(anchor, stamp)
+        own_now = self._wheel_at(car, stamp)
         if samples and stamp < samples[-1][0]:
             samples.clear()  # the follower's clock went back
         if not samples or stamp > samples[-1][0]:
@@ -638,7 +660,7 @@ class FleetMap:
 
     def place(self, order: list[str], wall_s: float) -> list[Placement]:
         """Every car of ``order`` (platoon order, leader first), placed."""
-        self._odometry_arrays, self._trail_arrays = {}, {}
+        self._arrays, self._trail_arrays = {}, {}
         out: list[Placement] = []
         for k, name in enumerate(order):
             car = self._cars.get(name)
@@ -661,7 +683,7 @@ class FleetMap:
         # After placing every car: a follower walks the trail its car ahead had before now.
         for placed in out:
             self._remember_trail(placed.name, placed)
-        self._odometry_arrays, self._trail_arrays = {}, {}
+        self._arrays, self._trail_arrays = {}, {}
         return out
 
     def view(self, order: list[str], wall_s: float) -> dict[str, Any]:
