@@ -40,7 +40,7 @@ from sats_car_msgs.msg import (
     MasterCommand,
     SensorData,
 )
-from sats_car_ros.controller_node import COMMAND_QOS, OUTPUT_QOS, STATUS_QOS
+from sats_car_ros.qos import COMMAND_QOS, OUTPUT_QOS, STATUS_QOS
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
