@@ -46,6 +46,32 @@ def peak_deviation(signals: npt.ArrayLike, reference: npt.ArrayLike = 0.0) -> Fl
     return np.where(np.isfinite(out), out, np.nan)
 
 
+def smoothed_speed_peaks(
+    speeds_mps: npt.ArrayLike, window: int, reference_mps: npt.ArrayLike
+) -> FloatArray:
+    """Per-car ``peak_deviation`` of the speeds from ``reference_mps`` after a moving average
+    of ``window`` samples. A verdict is on the disturbance, not on the jitter the wheel loops
+    leave on a 10 Hz speed: raw peaks of noisy runs do not attenuate car to car where the
+    disturbance does, and a 1 s average keeps an 8 s oscillation's peak within 3 % (the same
+    factor for every car). ``speeds_mps``: (cars, samples), at least ``window`` samples."""
+    v = np.atleast_2d(np.asarray(speeds_mps, dtype=float))
+    window = max(1, int(window))
+    if v.shape[1] < window:
+        raise ValueError(f"{v.shape[1]} samples, fewer than the {window} of the average")
+    kernel = np.ones(window) / window
+    smooth = np.vstack([np.convolve(row, kernel, mode="valid") for row in v])
+    return peak_deviation(smooth, reference_mps)
+
+
+def disturbance_carrier(peaks: Sequence[float] | FloatArray, floor_mps: float) -> int | None:
+    """The first car (index) whose peak is above ``floor_mps`` with a car behind it to judge:
+    ahead of it the speeds are flat and their ratios noise. None: nothing to judge."""
+    carriers = np.flatnonzero(np.asarray(peaks, dtype=float) > floor_mps)
+    if not carriers.size or carriers[0] >= len(peaks) - 1:
+        return None
+    return int(carriers[0])
+
+
 def string_stability(
     peaks: Sequence[float] | FloatArray, tolerance: float = DEFAULT_TOLERANCE
 ) -> StringStability:

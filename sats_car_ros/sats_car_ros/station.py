@@ -18,7 +18,12 @@ from typing import Any
 import numpy as np
 
 from sats_car_ros import params as controller_params
-from sats_car_ros.metrics import peak_deviation, string_stability, velocity_spread
+from sats_car_ros.metrics import (
+    disturbance_carrier,
+    smoothed_speed_peaks,
+    string_stability,
+    velocity_spread,
+)
 from sats_car_ros.safety import StopReason
 
 # An arm request must be confirmed within this time, or it lapses (two-step arming).
@@ -431,10 +436,7 @@ class StringMonitor:
         leader_mean = float(np.mean(speeds[0]))
         if leader_mean < p.min_speed_mps:
             return self._idle(now_s, tuple(judged), "the platoon is not driving")
-        window = max(1, round(p.smooth_s * p.rate_hz))
-        kernel = np.ones(window) / window
-        smooth = np.vstack([np.convolve(v, kernel, mode="valid") for v in speeds])
-        peaks = peak_deviation(smooth, leader_mean)
+        peaks = smoothed_speed_peaks(speeds, round(p.smooth_s * p.rate_hz), leader_mean)
         peaks = np.where(np.isfinite(peaks), peaks, 0.0)
         spacing = dists - (p.nominal_distance_m + p.time_headway_s * speeds[1:])
         spacing_peaks = tuple(
@@ -447,7 +449,6 @@ class StringMonitor:
         utilisation = (
             designed / (p.car_length_m + mean_gap) if mean_gap > -p.car_length_m else math.nan
         )
-        carriers = np.flatnonzero(peaks > p.disturbance_floor_mps)
         base = MonitorVerdict(
             now_s,
             "quiet",
@@ -459,12 +460,11 @@ class StringMonitor:
             utilisation=utilisation,
             detail="no disturbance to judge",
         )
-        carriers = np.flatnonzero(peaks > p.disturbance_floor_mps)
-        if not carriers.size or carriers[0] >= peaks.size - 1:
+        first = disturbance_carrier(peaks, p.disturbance_floor_mps)
+        if first is None:
             self._unstable_since = math.nan
             self.last = base
             return self.last
-        first = int(carriers[0])
         verdict = string_stability(peaks[first:], tolerance=p.tolerance)
         gains = verdict.gains
         worst = int(np.argmax(gains))

@@ -30,6 +30,55 @@ class NoiseParams:
     camera_deg: float = 0.5
 
 
+PLATE_MIN_GAP_M = 0.05  # nearer than this the camera at the bumper sees no whole plate
+
+
+def plate_view(
+    me: CarState,
+    ahead: CarState | None,
+    target_ahead_m: float,
+    target_right_m: float,
+    length_m: float,
+) -> tuple[float, float, float] | None:
+    """The plate on the rear of the car ahead as the camera on the front bumper sees it, in
+    a ``PlateView``'s terms: (range m, the bumper gap; bearing deg, clockwise; the plate's
+    heading relative to the car's, deg in [-180, 180)). ``target_*``: a :class:`Reading`'s
+    centre distances to the car ahead. None without a car ahead or nearer than
+    ``PLATE_MIN_GAP_M``. Both simulators' cameras see through this one view."""
+    gap = target_ahead_m - length_m
+    if ahead is None or not gap > PLATE_MIN_GAP_M:
+        return None
+    relative = math.degrees(ahead.heading_rad - me.heading_rad)
+    return (
+        gap,
+        math.degrees(math.atan2(target_right_m, gap)),
+        (relative + 180.0) % 360.0 - 180.0,
+    )
+
+
+class Contacts:
+    """The one collision rule of both simulators: a follower's body overlaps the car ahead's
+    (its bumper gap at most 0, within two car lengths, and abreast within a car's width: a car
+    that left the track beside the one ahead is no collision), counted once per contact, not
+    once per step of it."""
+
+    def __init__(self, cars: int) -> None:
+        self.count = 0
+        self._touching = [False] * cars
+
+    def update(
+        self, car: int, target_ahead_m: float, target_right_m: float, length_m: float
+    ) -> bool:
+        """This step's relative position of ``car`` (index, not the leader) to the car ahead;
+        True while they touch."""
+        gap = target_ahead_m - length_m
+        touching = -2.0 * length_m < gap <= 0.0 and abs(target_right_m) < CAR_WIDTH_M
+        if touching and not self._touching[car]:
+            self.count += 1
+        self._touching[car] = touching
+        return touching
+
+
 @dataclass(frozen=True)
 class Reading:
     """One car's sensor values at one instant (what the Tiva C and the Pixy would report)."""

@@ -47,3 +47,29 @@ def test_table_5_1_and_the_quoted_dunn_condition() -> None:
     # The thesis says its attack gains come from kd <= -kp*h; they do not (-1 > -1.5).
     assert not TABLE_5_1["attack"].satisfies_dunn_condition()
     assert not any(TABLE_5_1[a].satisfies_dunn_condition() for a in ("1", "2", "3"))
+
+
+def test_the_smoothing_keeps_the_disturbance_and_drops_the_wheel_jitter() -> None:
+    """The one smoothing of the station monitor and fast mode: a 1 s average at 10 Hz keeps an
+    8 s oscillation's peak within 3 % and takes out a tick-to-tick jitter twice its size."""
+    from sats_car_ros.metrics import smoothed_speed_peaks
+
+    t = np.arange(0.0, 32.0, 0.1)
+    disturbance = 2.0 + 0.5 * np.sin(2 * np.pi * t / 8.0)
+    jitter = 0.2 * np.where(np.arange(t.size) % 2, 1.0, -1.0)
+    speeds = np.vstack([disturbance + jitter, disturbance])
+    assert peak_deviation(speeds, 2.0)[0] == pytest.approx(0.7, abs=0.01)
+    peaks = smoothed_speed_peaks(speeds, 10, 2.0)
+    assert peaks[0] == pytest.approx(peaks[1], abs=1e-9)  # the jitter averaged out
+    assert 0.97 * 0.5 <= peaks[1] <= 0.5
+    with pytest.raises(ValueError, match="fewer than"):
+        smoothed_speed_peaks(speeds[:, :5], 10, 2.0)
+
+
+def test_the_disturbance_carrier_needs_a_car_behind_it() -> None:
+    from sats_car_ros.metrics import disturbance_carrier
+
+    assert disturbance_carrier([0.01, 0.3, 0.2], 0.1) == 1
+    assert disturbance_carrier([0.3, 0.3, 0.2], 0.1) == 0
+    assert disturbance_carrier([0.01, 0.02, 0.3], 0.1) is None  # the last car: nobody to judge
+    assert disturbance_carrier([0.01, 0.02], 0.1) is None
