@@ -31,9 +31,10 @@ the car and for ``sats-launch car``; the benchmark and ``sats-sim run --processe
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 EXECUTOR_ENV = "SATS_EXECUTOR"
@@ -148,3 +149,86 @@ def _spin_slices(
     if stop is not None:
         stop.check()
     raise ExternalShutdownException()
+
+
+def one_line(err: BaseException) -> str:
+    """An error's message on one line (a multi-line YAML or rclpy message joined)."""
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def run_nodes(
+    prog: str,
+    factories: Sequence[Callable[[], Any]],
+    *,
+    args: Sequence[str] | None = None,
+    refuse: Callable[[BaseException], str | None] = lambda _: None,
+    executor: str | None = None,
+    before_spin: Callable[[Any], None] | None = None,
+) -> int:
+    """A node process's life, one place for every node of the car (and ``sats-launch car``'s
+    three in one): rclpy up with the safe stop (``stop_request``), one executor
+    (``make_executor(executor)``), a node from each of ``factories`` in order, spun until a
+    signal or a shutdown; then each node's ``close()`` where it has one, in order (the
+    controller first: neutral PWM before anything else goes away), the executor (its
+    callbacks go before the nodes' entities), the nodes in reverse order, rclpy. Returns the
+    exit code.
+
+    ``refuse(err)``: the line (after ``prog: ``) for an error that means "this configuration
+    cannot run", raised while the nodes are made (or later): said on stderr, exit code 2, and
+    the nodes made before it closed as above. An executor ``$SATS_EXECUTOR`` does not know:
+    the same. Any other error from a callback: ``prog: error: Type: message``, exit code 1.
+    ``before_spin`` sees the executor once the nodes are on it.
+    """
+    import rclpy  # noqa: PLC0415
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+
+    from sats_car_ros import stop_request  # noqa: PLC0415
+
+    stop = stop_request.init(args)
+    nodes: list[Any] = []
+    spinner: Any = None
+    code = 0
+    try:
+        try:
+            spinner = make_executor(executor)
+        except ValueError as err:  # a $SATS_EXECUTOR it does not know
+            print(f"{prog}: error: {err}", file=sys.stderr)
+            return 2
+        try:
+            for factory in factories:
+                nodes.append(factory())
+        except Exception as err:
+            line = refuse(err)
+            if line is None:
+                raise
+            print(f"{prog}: {line}", file=sys.stderr)
+            return 2
+        for node in nodes:
+            spinner.add_node(node)
+        if before_spin is not None:
+            before_spin(spinner)
+        spin(spinner, stop=stop)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as err:
+        line = refuse(err)
+        if line is not None:
+            print(f"{prog}: {line}", file=sys.stderr)
+            code = 2
+        elif rclpy.ok():
+            # (A signal's shutdown can race the executor's wait: rclpy raises RCLError then,
+            # not ExternalShutdownException, and that is a normal stop.)
+            print(f"{prog}: error: {type(err).__name__}: {err}", file=sys.stderr)
+            code = 1
+    finally:
+        for node in nodes:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+        if spinner is not None:
+            spinner.shutdown(timeout_sec=1.0)
+        for node in reversed(nodes):
+            with contextlib.suppress(Exception):
+                node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -32,7 +32,6 @@ import threading
 import time
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -41,17 +40,16 @@ from rcl_interfaces.msg import (
     ParameterType,
 )
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.time import Time
 
 from sats_car_msgs.msg import Block as BlockMsg
 from sats_car_msgs.msg import BlockInfo
-from sats_car_ros import interfaces, stop_request
+from sats_car_ros import interfaces
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
 from sats_car_ros.qos import DIAGNOSTICS_QOS, OVERRIDABLE, own_profile
 from sats_car_ros.qos import SENSOR_QOS as BLOCKS_QOS
-from sats_car_ros.runtime import node_executor, spin
+from sats_car_ros.runtime import run_nodes
 
 from .config import PARAMETERS, CameraConfig, ConfigError, ParameterSpec, load_config
 from .estimators import FrameEstimate, FrameEstimator
@@ -335,36 +333,18 @@ class CameraNode(Node):
         self._reader.join(timeout=5.0)
 
 
+def _refusal(err: BaseException) -> str | None:
+    """What ``sats-camera`` says of a configuration it cannot run (``runtime.run_nodes``)."""
+    if isinstance(err, NotInstalledError):
+        return f"error: {err}"
+    if isinstance(err, (ConfigError, ParameterException)):
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        return f"bad parameter: {reason}"
+    return None
+
+
 def main(args: list[str] | None = None) -> int:
-    stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
-    node: CameraNode | None = None
-    executor: Any = None
-    # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
-    executor = node_executor("sats-camera")
-    if executor is None:
-        return 2
-    try:
-        try:
-            node = CameraNode()
-        except NotInstalledError as exc:
-            print(f"sats-camera: error: {exc}", file=sys.stderr)
-            return 2
-        except (ConfigError, ParameterException) as exc:
-            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            print(f"sats-camera: bad parameter: {reason}", file=sys.stderr)
-            return 2
-        executor.add_node(node)
-        spin(executor, stop=stop)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-        executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_nodes("sats-camera", [CameraNode], args=args, refuse=_refusal)
 
 
 if __name__ == "__main__":

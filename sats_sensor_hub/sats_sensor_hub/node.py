@@ -39,19 +39,17 @@ import threading
 import time
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.time import Time
 
 from sats_car_msgs.msg import GpsData, SensorData
-from sats_car_ros import interfaces, stop_request
+from sats_car_ros import interfaces
 from sats_car_ros.param_files import ParamFileError, check_node_overrides
 from sats_car_ros.qos import DIAGNOSTICS_QOS, OVERRIDABLE, SENSOR_QOS, own_profile
-from sats_car_ros.runtime import node_executor, spin
+from sats_car_ros.runtime import one_line, run_nodes
 from sats_sensor_hub.config import (
     MAX_AGE_RANGE_S,
     PERFORMANCE_CAR_RANGE,
@@ -419,30 +417,13 @@ class SensorHubNode(Node):
         self._diag_pub.publish(msg)
 
 
+def _refusal(err: BaseException) -> str | None:
+    """What ``sats-sensor-hub`` says of a configuration it cannot run (``runtime.run_nodes``)."""
+    return f"error: {one_line(err)}" if isinstance(err, (ConfigError, ParameterException)) else None
+
+
 def main(args: list[str] | None = None) -> int:
-    stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
-    node: SensorHubNode | None = None
-    executor: Any = None
-    # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
-    executor = node_executor("sats-sensor-hub")
-    if executor is None:
-        return 2
-    try:
-        node = SensorHubNode()
-        executor.add_node(node)
-        spin(executor, stop=stop)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, ParameterException) as exc:
-        print(f"sats-sensor-hub: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_nodes("sats-sensor-hub", [SensorHubNode], args=args, refuse=_refusal)
 
 
 if __name__ == "__main__":
