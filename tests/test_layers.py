@@ -39,6 +39,7 @@ NODE_MODULES = frozenset(
         "sats_car_ros.runtime",
         "sats_car_ros.stop_request",
         "sats_car_ros.characterize_car",
+        "sats_car_ros.car_client",
         "sats_car_ros.qos",
         "sats_sensor_hub.node",
         "sats_pixy.node",
