@@ -225,6 +225,13 @@ def build_parser() -> argparse.ArgumentParser:
     car.add_argument(
         "--no-wait-armed", action="store_true", help="start without waiting for an armed CarStatus"
     )
+    car.add_argument(
+        "--command-key-file",
+        default="",
+        metavar="PATH",
+        help="the fleet's command key: commands are signed, statuses checked (default: "
+        "$SATS_COMMAND_KEY_FILE, else $SATS_COMMAND_KEY, else unsigned)",
+    )
 
     out = p.add_argument_group("output")
     out.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
@@ -300,6 +307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     arm_timeout_s=args.arm_timeout,
                     controller_deadband=args.controller_deadband,
                 ),
+                key_file=args.command_key_file,
             )
             report["source"] = "car"
             report["car"] = args.car

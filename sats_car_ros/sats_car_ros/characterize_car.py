@@ -9,7 +9,6 @@ and ``--sim`` run without ROS.
 
 from __future__ import annotations
 
-import importlib
 import os
 import signal
 import sys
@@ -21,11 +20,12 @@ from typing import Any
 import numpy as np
 import rclpy
 from rclpy.context import Context
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from sats_car_ros import interfaces
+from sats_car_ros.auth import load_key
+from sats_car_ros.car_client import CarClient, Signers
 from sats_car_ros.motor_fit import (
     DEFAULT_MIN_SPEED,
     PROG,
@@ -36,48 +36,26 @@ from sats_car_ros.motor_fit import (
     sample_times,
     stamps_unusable,
 )
-from sats_car_ros.qos import COMMAND_QOS, profile
+from sats_car_ros.qos import profile
 from sats_car_ros.stop_request import StopRequest
 
 
-def command_topic(car: str) -> str:
-    return interfaces.CAR_COMMAND.on(car)
+def pwm_fields(pwm_l: float, pwm_r: float) -> dict[str, Any]:
+    """A PWM-mode command's fields (high and low level off)."""
+    return {
+        "hl_active": False,
+        "hl_atk_mode": False,
+        "ll_active": False,
+        "vel_mode": False,
+        "pwm_mode": True,
+        "pwm_l": float(pwm_l),
+        "pwm_r": float(pwm_r),
+    }
 
 
-def sensor_topic(car: str) -> str:
-    return interfaces.SENSOR_DATA.on(car)
-
-
-def status_topic(car: str) -> str:
-    return interfaces.STATUS.on(car)
-
-
-def _msgs() -> Any:
-    """``sats_car_msgs.msg``, untyped to mypy (the generated modules carry no stubs)."""
-    return importlib.import_module("sats_car_msgs.msg")
-
-
-def make_pwm_command(pwm_l: float, pwm_r: float, *, car: str, stamp: Any = None) -> Any:
-    """A PWM-mode ``CarCommand`` (high and low level off) for ``car``; ``stamp`` a Time msg."""
-    msg = _msgs().CarCommand()
-    msg.header.frame_id = car
-    if stamp is not None:
-        msg.header.stamp = stamp
-    msg.hl_active = False
-    msg.hl_atk_mode = False
-    msg.ll_active = False
-    msg.vel_mode = False
-    msg.pwm_mode = True
-    msg.pwm_l = float(pwm_l)
-    msg.pwm_r = float(pwm_r)
-    return msg
-
-
-def make_idle_command(*, car: str, stamp: Any = None) -> Any:
+def idle_fields() -> dict[str, Any]:
     """The command left behind at the end: every mode off, PWM zero."""
-    msg = make_pwm_command(0.0, 0.0, car=car, stamp=stamp)
-    msg.pwm_mode = False
-    return msg
+    return {**pwm_fields(0.0, 0.0), "pwm_mode": False}
 
 
 @dataclass
@@ -97,17 +75,21 @@ class CarRunOptions:
 
 
 class CarRun:
-    """One run of the programme on one car: its ROS node, what it has heard, what it sent.
+    """One run of the programme on one car: its ROS node and ``CarClient``, what it has
+    heard, what it sent.
 
     Made, it has a node subscribed to the car and SIGINT/SIGTERM turned into a stop request;
-    ``run()`` drives the programme once and releases both, whatever happens.
+    ``run()`` drives the programme once and releases both, whatever happens. With the fleet's
+    command key (``--command-key-file``, ``$SATS_COMMAND_KEY_FILE``, ``$SATS_COMMAND_KEY``)
+    its commands are signed in a session of its own: a keyed car takes no other.
     """
 
-    def __init__(self, car: str, programme: StepProgramme, options: CarRunOptions) -> None:
+    def __init__(
+        self, car: str, programme: StepProgramme, options: CarRunOptions, key: bytes | None = None
+    ) -> None:
         self.car = car
         self.programme = programme
         self.options = options
-        msgs = _msgs()
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.stop = StopRequest()  # a signal raises at a safe point of the spin (stop_request)
@@ -116,26 +98,28 @@ class CarRun:
         self.node = rclpy.create_node(f"sats_characterize_{os.getpid()}", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        command_qos = COMMAND_QOS
-        # Best effort accepts both reliable and best-effort publishers; 50 deep: a second of
-        # samples waits for the spin.
-        sensor_qos = profile(interfaces.SENSOR_READER_QOS.with_depth(50))
-        self.publisher = self.node.create_publisher(
-            msgs.CarCommand, command_topic(car), command_qos
+        signers = Signers.session(key) if key is not None else None
+        self.client = CarClient(
+            self.node,
+            car,
+            command_signer=signers.command if signers else None,
+            status_key=key,
+            executor=self.executor,
+            # Best effort takes reliable and best-effort publishers alike (a stand-in car's
+            # plain ones too); 50 deep: a second of samples waits for the spin.
+            status_qos=profile(interfaces.SENSOR_READER_QOS.with_depth(50)),
+            on_sensor=self._on_sensor,
         )
+        self.stop.on_request = self.client.interrupt  # a signal ends a status wait at once
         self.receive_s: list[float] = []  # our monotonic clock at each sensor sample's arrival
         self.stamp_ns: list[int] = []  # its header stamp, the car's clock
         self.left_mps: list[float] = []
         self.right_mps: list[float] = []
-        self.status: list[Any] = []  # every CarStatus heard
         self.current_pwm = 0.0  # the command held (repeated at publish_rate_hz)
         self.sent_any = False
-        self.next_publish_s = 0.0
-        self.node.create_subscription(
-            msgs.SensorData, sensor_topic(car), self._on_sensor, sensor_qos
-        )
-        self.node.create_subscription(
-            msgs.CarStatus, status_topic(car), self.status.append, sensor_qos
+        # Holding a command: the car's controller takes car_command as a stream it watches.
+        self._hold: Any = self.node.create_timer(
+            1.0 / options.publish_rate_hz, lambda: self.publish(self.current_pwm), autostart=False
         )
 
     def _on_sensor(self, msg: Any) -> None:
@@ -148,20 +132,18 @@ class CarRun:
 
     def publish(self, pwm: float) -> None:
         self.current_pwm = pwm
-        stamp = self.node.get_clock().now().to_msg()
-        self.publisher.publish(make_pwm_command(pwm, pwm, car=self.car, stamp=stamp))
+        self.client.send(pwm_fields(pwm, pwm))
         self.sent_any = True
-        self.next_publish_s = time.monotonic() + 1.0 / self.options.publish_rate_hz
+        self._hold.reset()  # the next repeat a full period after this command
 
     def spin_for(
         self,
         seconds: float,
         until: Callable[[], bool] = lambda: False,
         *,
-        hold: bool = False,
         interruptible: bool = True,
     ) -> bool:
-        """Spin for ``seconds`` or until ``until()``; with ``hold``, repeat the current command.
+        """Spin for ``seconds`` or until ``until()``.
 
         A SIGINT/SIGTERM ends it with ``KeyboardInterrupt`` unless ``interruptible`` is off
         (the neutral sent on the way out must not be cut short by the very signal it answers).
@@ -170,16 +152,13 @@ class CarRun:
         while time.monotonic() < end:
             if interruptible:
                 self.stop.check()
-            if hold and time.monotonic() >= self.next_publish_s:
-                self.publish(self.current_pwm)
             self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
             if until():
                 return True
         return until()
 
-    def _reason(self) -> str:
-        last = self.status[-1]
-        return str(last.stop_detail or f"stop_reason {last.stop_reason}")
+    def _reason(self, status: Any) -> str:
+        return str(status.stop_detail or f"stop_reason {status.stop_reason}")
 
     def run(self) -> Recording:
         """Drive the programme and return what was recorded (see the module docstring)."""
@@ -191,37 +170,43 @@ class CarRun:
                 f"{programme.step_duration_s} s each): the car must be armed by the station's "
                 "/master (master_on false -> true); this tool does not arm it. Wheels free or a "
                 "clear straight."
+                + (" Commands signed (a keyed car)." if self.client.command_signer else "")
             )
             if not self.spin_for(options.sensor_timeout_s, lambda: bool(self.receive_s)):
                 raise CharacterisationError(
-                    f"no SensorData on {sensor_topic(car)} within {options.sensor_timeout_s} s: "
-                    f"is the car's sensor hub (or the simulator) running in ROS_DOMAIN_ID "
-                    f"{os.environ.get('ROS_DOMAIN_ID', '0')}?"
+                    f"no SensorData on {self.client.sensor_topic} within "
+                    f"{options.sensor_timeout_s} s: is the car's sensor hub (or the simulator) "
+                    f"running in ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}?"
                 )
             # From here on the car holds neutral in PWM mode, so that arming it does not resume
             # whatever the station commanded before.
             self.publish(0.0)
             if options.wait_armed:
                 log(f"waiting up to {options.arm_timeout_s} s for /{car} to be armed")
-                armed = self.spin_for(
-                    options.arm_timeout_s,
-                    lambda: bool(self.status) and bool(self.status[-1].armed),
-                    hold=True,
-                )
-                if not armed:
-                    if not self.status:
+                armed = self.client.wait_for_status(lambda s: s.armed, options.arm_timeout_s)
+                self.stop.check()
+                if armed is None:
+                    last = self.client.latest_status
+                    if last is None:
+                        refused = (
+                            f" ({self.client.refused_statuses} refused: "
+                            f"{self.client.last_refusal}; is the key the fleet's?)"
+                            if self.client.refused_statuses
+                            else ""
+                        )
                         raise CharacterisationError(
-                            f"no CarStatus on {status_topic(car)} within {options.arm_timeout_s}"
-                            " s: is the car's controller running? (--no-wait-armed skips this "
-                            "check)"
+                            f"no CarStatus on {self.client.status_topic} within "
+                            f"{options.arm_timeout_s} s{refused}: is the car's controller "
+                            "running? (--no-wait-armed skips this check)"
                         )
                     raise CharacterisationError(
-                        f"/{car} not armed within {options.arm_timeout_s} s ({self._reason()}): "
-                        "arm it from the station (/master master_on false -> true)"
+                        f"/{car} not armed within {options.arm_timeout_s} s "
+                        f"({self._reason(last)}): arm it from the station (/master master_on "
+                        "false -> true)"
                     )
             schedule = programme.schedule()
             del self.receive_s[:], self.stamp_ns[:], self.left_mps[:], self.right_mps[:]
-            self.status.clear()
+            heard_before = self.client.latest_status
             t0 = time.monotonic()
             change_times: list[float] = []
             step = 0
@@ -231,9 +216,12 @@ class CarRun:
                     step += 1
                     change_times.append(elapsed)
                     self.publish(schedule[step][1])
-                self.spin_for(0.005, hold=True)
-                if self.status and not self.status[-1].armed:
-                    raise CharacterisationError(f"/{car} stopped during the run ({self._reason()})")
+                self.spin_for(0.005)
+                status = self.client.latest_status
+                if status is not None and status is not heard_before and not status.armed:
+                    raise CharacterisationError(
+                        f"/{car} stopped during the run ({self._reason(status)})"
+                    )
                 if not moved and step >= 1:
                     recent = self.left_mps[-5:] + self.right_mps[-5:]
                     moved = any(abs(v) > DEFAULT_MIN_SPEED for v in recent)
@@ -255,9 +243,9 @@ class CarRun:
             if self.sent_any:
                 self.publish(0.0)
                 self.spin_for(0.3, interruptible=False)
-                stamp = self.node.get_clock().now().to_msg()
-                self.publisher.publish(make_idle_command(car=self.car, stamp=stamp))
-                self.publisher.wait_for_all_acked(Duration(seconds=1.0))
+                self._hold.cancel()  # all-off is the last word: no repeat of neutral after it
+                self.client.send(idle_fields())
+                self.client.wait_acked(1.0)
         finally:
             signal.signal(signal.SIGTERM, self._previous_term)
             signal.signal(signal.SIGINT, self._previous_int)
@@ -295,6 +283,13 @@ class CarRun:
         )
 
 
-def run_on_car(car: str, programme: StepProgramme, options: CarRunOptions) -> Recording:
-    """Run the programme on ``car`` over ROS 2 and return what was recorded (``CarRun``)."""
-    return CarRun(car, programme, options).run()
+def run_on_car(
+    car: str, programme: StepProgramme, options: CarRunOptions, key_file: str = ""
+) -> Recording:
+    """Run the programme on ``car`` over ROS 2 and return what was recorded (``CarRun``);
+    signed with the fleet's key when one is configured (``auth.load_key``)."""
+    try:
+        key = load_key(key_file)
+    except ValueError as err:
+        raise CharacterisationError(str(err)) from None
+    return CarRun(car, programme, options, key).run()

@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from sats_car_ros.characterize_car import make_idle_command, make_pwm_command
+from sats_car_ros.characterize_car import idle_fields, pwm_fields
 from sats_car_ros.motor import MotorParams
 
 TIMEOUT_S = 120
@@ -33,12 +33,13 @@ def cli() -> str:
 
 
 def test_pwm_command_is_pwm_mode_with_everything_else_off() -> None:
-    msg = make_pwm_command(0.4, -0.3, car="bb3")
+    from sats_car_msgs.msg import CarCommand
+
+    msg = CarCommand(**pwm_fields(0.4, -0.3))
     assert msg.pwm_mode is True
     assert (msg.hl_active, msg.ll_active, msg.vel_mode, msg.hl_atk_mode) == (False,) * 4
     assert msg.pwm_l == pytest.approx(0.4) and msg.pwm_r == pytest.approx(-0.3)
-    assert msg.header.frame_id == "bb3"
-    idle = make_idle_command(car="bb3")
+    idle = CarCommand(**idle_fields())
     assert idle.pwm_mode is False and (idle.pwm_l, idle.pwm_r) == (0.0, 0.0)
     assert idle.hl_active is False and idle.ll_active is False
 
@@ -54,9 +55,17 @@ class StandInCar:
         armed: bool = True,
         stop_detail: str = "",
         disarm_after_motion_s: float | None = None,
+        key: bytes | None = None,
     ) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+
+        from sats_car_ros.auth import CommandVerifier, StatusSigner
+
+        # Keyed, it is as deaf as a keyed controller (the same verifier) to a command that is
+        # not signed with its key, and signs its status as the controller does.
+        self.verifier = CommandVerifier(key, car) if key else None
+        self.signer = StatusSigner(key, car, "standin", time.time_ns()) if key else None
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         from sats_car_msgs.msg import CarCommand, CarStatus, SensorData
@@ -95,6 +104,12 @@ class StandInCar:
             self.executor.spin_once(timeout_sec=0.02)
 
     def _on_command(self, msg: Any) -> None:
+        from sats_car_ros.auth import COMMAND_FIELDS
+
+        if self.verifier is not None:
+            fields = {name: getattr(msg, name) for name, _ in COMMAND_FIELDS}
+            if not self.verifier.check(msg.header.frame_id, fields, time.monotonic()):
+                return
         with self._lock:
             self.commands.append(msg)
 
@@ -149,6 +164,15 @@ class StandInCar:
         msg.armed = self.armed
         msg.stop_reason = 0 if self.armed else 1
         msg.stop_detail = self.stop_detail
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        if self.signer is not None:
+            from sats_car_ros.auth import STATUS_FIELDS
+
+            fields = {name: getattr(msg, name) for name, _ in STATUS_FIELDS}
+            fields["stop_detail"] = msg.stop_detail
+            stamp_ns = self.node.get_clock().now().nanoseconds
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            msg.header.frame_id = self.signer.sign(fields, stamp_ns)
         self.status_pub.publish(msg)
 
     def close(self) -> None:
@@ -252,6 +276,35 @@ def test_full_run_on_a_stand_in_car(ros_context: Any, tmp_path: Path) -> None:
     levels = {round(p_l, 3) for mode, p_l, p_r in seen if mode and p_l == p_r}
     assert {0.5, 0.3, 0.4} <= levels
     assert seen[-2] == (True, 0.0, 0.0) and seen[-1] == (False, 0.0, 0.0)  # neutral, then off
+
+
+@pytest.mark.dds
+def test_a_keyed_car_is_driven_by_the_tools_signed_commands(
+    ros_context: Any, tmp_path: Path
+) -> None:
+    """With the fleet's key the tool signs (a session of its own) and checks the car's status;
+    the run completes on a car that takes signed commands only. Without the key the same car
+    takes none of its commands: the run ends before the first step, nothing moved."""
+    key = b"0123456789abcdef-characterize-key"
+    (tmp_path / "key").write_bytes(key)
+    car = StandInCar(ros_context, "bbkey", key=key)
+    try:
+        out = characterize(
+            "--car", "bbkey", *SHORT, "--json", "--command-key-file", str(tmp_path / "key")
+        )
+        seen = car.pwm_seen()
+        unsigned = characterize("--car", "bbkey", *SHORT, "--json")
+    finally:
+        car.close()
+    assert out.returncode == 0, out.stderr
+    assert "Commands signed" in out.stderr
+    levels = {round(p_l, 3) for mode, p_l, p_r in seen if mode and p_l == p_r}
+    assert {0.5, 0.3, 0.4} <= levels
+    assert seen[-1] == (False, 0.0, 0.0)
+    assert unsigned.returncode == 1
+    # The unsigned tool hears the car's status (it does not check it) and is refused.
+    assert "did not move" in unsigned.stderr.strip().splitlines()[-1], unsigned.stderr
+    assert car.pwm_seen() == seen  # not one of its commands was taken
 
 
 @pytest.mark.dds
