@@ -42,15 +42,13 @@ from rclpy.executors import (
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from sats_car_msgs.msg import CarCommand, CarStatus, MasterCommand
+from sats_car_msgs.msg import CarStatus, MasterCommand
 from sats_car_ros import interfaces, stop_request
 from sats_car_ros.audit import AuditLog, printable
 from sats_car_ros.auth import (
-    PUSH_SIGNATURE,
     AuditSigner,
     AuditVerifier,
     CommandSigner,
@@ -60,6 +58,7 @@ from sats_car_ros.auth import (
     key_fingerprint,
     load_key,
 )
+from sats_car_ros.car_client import CarClient
 from sats_car_ros.fleet_watch import FleetWatch, StatusListener
 from sats_car_ros.qos import (
     AUDIT_QOS,
@@ -81,6 +80,7 @@ from sats_car_ros.station import (
 HEARTBEAT_PERIOD_S = 0.1
 DISCOVERY_PERIOD_S = 0.5
 PUSH_TIMEOUT_S = 3.0
+CAR_READER_TIMEOUT_S = 2.0  # a car's controller matching the station's car_command
 AUDIT_PERIOD_S = 0.2  # how often the audit is published, logged and pushed to the pages
 MONITOR_PERIOD_S = 0.5  # the string-stability verdict at 2 Hz
 
@@ -141,10 +141,9 @@ class MasterNode(Node):
         self._audit = AuditLog()
         self._audit_listeners: list[Callable[[list[AuditEntry]], None]] = []
         self._status_subs: dict[str, Any] = {}
-        self._command_pubs: dict[str, Any] = {}
-        self._param_clients: dict[str, AsyncParameterClient] = {}
+        self._car_clients: dict[str, CarClient] = {}  # the cars pushed to
         self._last_command: dict[str, dict[str, Any]] = {}
-        self._sent_command: set[str] = set()  # cars whose current command went out once
+        self._heard = threading.Condition(self._lock)  # a car's status was taken
         # Pushes run one at a time, in order; each fans out to its cars on a second pool. One
         # pool for both would deadlock once every worker held a push waiting for its cars.
         self._push_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="push")
@@ -320,6 +319,7 @@ class MasterNode(Node):
                         STATUS_QOS,
                     )
                     self.fleet.car(car)
+                    self._heard.notify_all()  # without a key, found is a car of the fleet
         return cars
 
     def _status_callback(self, car: str) -> Callable[[CarStatus], None]:
@@ -337,6 +337,7 @@ class MasterNode(Node):
                     return
                 self.fleet.update_status(car, fields, now)
                 real = self.fleet.real(car)
+                self._heard.notify_all()
                 if real:
                     self.monitor.add(car, now, msg.speed, msg.distance)
             # The map and the history from this same reader, after the check: they hold
@@ -502,106 +503,58 @@ class MasterNode(Node):
         if not self._wait_real(car, 1.0):
             why = "no signed status from it" if self.command_key else "never discovered"
             return {"result": "unreachable", "reason": f"not a car of this fleet ({why})"}
+        client = self._client(car)
         if param_values:
-            with self._lock:
-                client = self._param_clients.get(car)
-                if client is None:
-                    client = AsyncParameterClient(self, f"/{car}/controller")
-                    self._param_clients[car] = client
-            if not client.wait_for_services(timeout_sec=1.0):
-                return {"result": "unreachable", "reason": "no parameter service"}
-            params = [Parameter(k, value=v) for k, v in param_values.items()]
-            with self._lock:
-                if self._push_signer is not None:
-                    stamp_ns = self.get_clock().now().nanoseconds
-                    tag = self._push_signer.sign(car, param_values, stamp_ns)
-                    params.append(Parameter(PUSH_SIGNATURE, value=tag))
-            future = client.set_parameters_atomically(params)
-            deadline = time.monotonic() + PUSH_TIMEOUT_S
-            while not future.done() and time.monotonic() < deadline:
-                time.sleep(0.005)
-            if not future.done():
-                future.cancel()
-                return {"result": "unreachable", "reason": "parameter service timed out"}
-            result = future.result().result
-            if not result.successful:
-                return {"result": "rejected", "reason": result.reason}
+            result = client.set_parameters(param_values, PUSH_TIMEOUT_S)
+            if not result.ok:
+                return result.as_dict()
         if command:
             with self._lock:
-                pub = self._command_pubs.get(car)
-                if pub is None:
-                    pub = self.create_publisher(
-                        CarCommand,
-                        interfaces.CAR_COMMAND.on(car),
-                        COMMAND_QOS,
-                        event_callbacks=PublisherEventCallbacks(matched=self._command_matched(car)),
-                    )
-                    self._command_pubs[car] = pub
                 merged = {**self._last_command.get(car, {}), **command}
                 self._last_command[car] = merged
-            if pub.get_subscription_count() == 0 and not self._wait_subscribed(pub, 1.0):
-                self._drop_publisher(car)
+            # The car's own controller, not just any reader (a recorder, another station):
+            # "applied" says the car has the command.
+            if not client.wait_for_car_reader(CAR_READER_TIMEOUT_S):
+                self._drop_client(car)
                 return {"result": "unreachable", "reason": "no controller on car_command"}
-            self._send_command(car)
+            client.send(merged)
         return {"result": "applied", "reason": ""}
 
-    def _send_command(self, car: str) -> None:
-        """Publish ``car``'s current command, signed with a fresh sequence number."""
+    def _client(self, car: str) -> CarClient:
+        """``car``'s client: this station's signers, no status readers of its own (the
+        fleet's are the station's), and a controller that starts later gets the current
+        command again (it reads car_command volatile, so no history reaches it)."""
         with self._lock:
-            pub, merged = self._command_pubs[car], self._last_command[car]
-            msg = CarCommand()
-            now = self.get_clock().now()
-            msg.header.stamp = now.to_msg()
-            for key, value in merged.items():
-                setattr(msg, key, value)
-            msg.header.frame_id = (
-                self._signer.sign(car, merged, now.nanoseconds) if self._signer else car
-            )
-            pub.publish(msg)  # in signing order: a later sequence number never goes first
-            self._sent_command.add(car)
-
-    def _command_matched(self, car: str) -> Callable[[Any], None]:
-        """A new subscriber on ``car``'s car_command (a controller that started or restarted
-        after the station): re-send the current command. The cars read car_command volatile
-        (a plain publisher must reach them), so they get no history from this writer; a
-        re-sent command is signed anew, so its sequence number is no replay."""
-
-        def on_matched(info: Any) -> None:
-            if info.current_count_change > 0 and car in self._sent_command:
-                self._send_command(car)
-
-        return on_matched
+            client = self._car_clients.get(car)
+            if client is None:
+                client = CarClient(
+                    self, car, command_signer=self._signer, push_signer=self._push_signer,
+                    watch=False, resend_to_new_car=True,
+                )  # fmt: skip
+                self._car_clients[car] = client
+            return client
 
     def _wait_real(self, car: str, timeout_s: float) -> bool:
         """Whether ``car`` is a car of the fleet, waiting a little for one not discovered yet
-        (discovery runs every 0.5 s, a car's first signed status comes within 0.1 s)."""
+        (discovery runs every 0.5 s, a car's first signed status comes within 0.1 s): woken
+        by each status the fleet takes."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            with self._lock:
-                if self.fleet.real(car):
-                    return True
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.02)
+        with self._heard:
+            while not self.fleet.real(car):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    return False
+                self._heard.wait(remaining)
+        return True
 
-    def _drop_publisher(self, car: str) -> None:
-        """Forget a car's command publisher that found no controller."""
+    def _drop_client(self, car: str) -> None:
+        """Forget a car's client that found no controller."""
         with self._lock:
-            pub = self._command_pubs.pop(car, None)
+            client = self._car_clients.pop(car, None)
             self._last_command.pop(car, None)
-            self._sent_command.discard(car)
-        if pub is not None:
+        if client is not None:
             with contextlib.suppress(Exception):
-                self.destroy_publisher(pub)
-
-    @staticmethod
-    def _wait_subscribed(pub: Any, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if pub.get_subscription_count() > 0:
-                return True
-            time.sleep(0.02)
-        return False
+                client.close()
 
     # Audit ----------------------------------------------------------------------------------
 
