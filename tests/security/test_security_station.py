@@ -133,7 +133,7 @@ def test_a_push_to_unknown_cars_leaves_no_publisher_behind(ros_context: Any) -> 
         assert all("not a car of this fleet" in r["reason"] for r in result.values())
         topics = {name for name, _ in master.get_topic_names_and_types()}
         assert not any(t.startswith("/ghost") for t in topics), topics
-        assert master._command_pubs == {}
+        assert master._car_clients == {}
     finally:
         master.destroy_node()
 
