@@ -27,6 +27,7 @@ The SIL (``sats-sim run --attack``) runs the same ``LiveAttacker`` in its own pr
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
 import sys
@@ -71,13 +72,17 @@ class LiveAttacker:
         self.t0 = self.now_s() if t0 is None else t0
         self._lock = threading.Lock()
         self._pubs: dict[str, Any] = {}
+        self._cars: dict[tuple[str, str], Any] = {}  # (car, forgery): its CarClient
         self._next: dict[int, float] = {}
         self._started: set[int] = set()
         self._ended: set[int] = set()
         self._saved: dict[int, dict[str, float]] = {}
         self.sent: dict[str, int] = {"car_command": 0, "master": 0}
         self.param_results: list[dict[str, Any]] = []
-        self._clients: dict[str, Any] = {}
+        # The parameter calls wait for the car's answers: on a thread of their own, in order
+        # (a restore after its push), never on the executor's that must deliver the answers.
+        self._calls = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="attack-params")
+        self._pending: list[concurrent.futures.Future[None]] = []
         self._closed = False
         self._timer = node.create_timer(TICK_S, self._tick)
 
@@ -93,12 +98,15 @@ class LiveAttacker:
             self._pubs[topic] = self.node.create_publisher(msg_type, topic, COMMAND_QOS)
         return self._pubs[topic]
 
-    def _client(self, car: str) -> Any:
-        from rclpy.parameter_client import AsyncParameterClient  # noqa: PLC0415
+    def _car(self, car: str, forgery: str = "unsigned") -> Any:
+        """The client of ``car`` (``wrong_key``: it signs under the attacker's guessed key)."""
+        from sats_car_ros.car_client import CarClient  # noqa: PLC0415
+        from sats_car_ros.integrity import CommandSigner  # noqa: PLC0415
 
-        if car not in self._clients:
-            self._clients[car] = AsyncParameterClient(self.node, f"/{car}/controller")
-        return self._clients[car]
+        if (car, forgery) not in self._cars:
+            signer = CommandSigner(WRONG_KEY, "rogue") if forgery == "wrong_key" else None
+            self._cars[car, forgery] = CarClient(self.node, car, command_signer=signer, watch=False)
+        return self._cars[car, forgery]
 
     def now_s(self) -> float:
         return float(self.node.get_clock().now().nanoseconds) * 1e-9
@@ -122,19 +130,7 @@ class LiveAttacker:
                         self._rogue_master(i, a)
 
     def _rogue_command(self, a: Attack) -> None:
-        from sats_car_msgs.msg import CarCommand  # noqa: PLC0415
-        from sats_car_ros.integrity import CommandSigner  # noqa: PLC0415
-
-        msg = CarCommand()
-        for key, value in a.param("fields").items():
-            setattr(msg, key, value)
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        if a.param("forgery") == "wrong_key":
-            fields = {k: getattr(msg, k) for k in a.param("fields")}
-            msg.header.frame_id = CommandSigner(WRONG_KEY, "rogue").sign(a.target, fields)
-        else:
-            msg.header.frame_id = a.target
-        self._publisher(CarCommand, interfaces.CAR_COMMAND.on(a.target)).publish(msg)
+        self._car(a.target, a.param("forgery")).send(a.param("fields"))
         self.sent["car_command"] += 1
 
     def _rogue_master(self, i: int, a: Attack) -> None:
@@ -162,49 +158,37 @@ class LiveAttacker:
             self._ended.add(i)
             self.restore_one(i, a)
 
-    def _push(self, i: int, a: Attack, values: dict[str, float], save: bool) -> None:
-        from rclpy.parameter import Parameter  # noqa: PLC0415
+    def _push(self, i: int, a: Attack, values: dict[str, float] | None, save: bool) -> None:
+        """Push ``values`` (None: the originals saved by the attack's push, once it is done)
+        to the target's parameter service, from the parameter thread."""
+        client = self._car(a.target)
 
-        client = self._client(a.target)
-        entry: dict[str, Any] = {"car": a.target, "values": values, "result": "pending"}
-        self.param_results.append(entry)
+        def call() -> None:
+            note = ""
+            if save:
+                # The originals first, and the push once they are in: the car serves its get
+                # and set services in any order, and a set served first would be "restored"
+                # to itself.
+                got = client.get_parameters(GAIN_NAMES, PARAM_TIMEOUT_S)
+                if got.ok:
+                    self._saved[i] = {n: float(got.values[n]) for n in GAIN_NAMES}
+                else:  # the car went away: nothing to restore to
+                    note = f"originals unknown: {got.reason}"
+            pushed = self._saved.get(i) if values is None else values
+            if not pushed:
+                return
+            entry: dict[str, Any] = {"car": a.target, "values": pushed, "result": "pending"}
+            if note:
+                entry["restore"] = note
+            self.param_results.append(entry)
+            result = client.set_parameters({k: float(v) for k, v in pushed.items()},
+                                           PARAM_TIMEOUT_S)  # fmt: skip
+            entry["result"], entry["reason"] = result.result, result.reason
 
-        def done(f: Any) -> None:
-            try:
-                result = f.result().result
-                entry["result"] = "applied" if result.successful else "rejected"
-                entry["reason"] = result.reason
-            except Exception as err:
-                entry["result"] = "unreachable"
-                entry["reason"] = str(err)
-
-        def send() -> None:
-            future = client.set_parameters_atomically(
-                [Parameter(k, value=float(v)) for k, v in values.items()]
-            )
-            future.add_done_callback(done)
-
-        if not save:
-            send()
-            return
-        # Read the originals first and push only once they are in: the car serves its get and
-        # set services in any order, and a set served first would be "restored" to itself.
-        got = client.get_parameters(list(GAIN_NAMES))
-
-        def saved(future: Any) -> None:
-            try:
-                vals = future.result().values
-                self._saved[i] = {n: v.double_value for n, v in zip(GAIN_NAMES, vals, strict=False)}
-            except Exception as err:  # the car went away: nothing to restore to
-                entry["restore"] = f"originals unknown: {err}"
-            send()
-
-        got.add_done_callback(saved)
+        self._pending.append(self._calls.submit(call))
 
     def restore_one(self, i: int, a: Attack) -> None:
-        original = self._saved.get(i)
-        if original:
-            self._push(i, a, original, save=False)
+        self._push(i, a, None, save=False)
 
     def restore(self) -> None:
         """Push every attacked car's original gains back (the end, or an interruption)."""
@@ -216,17 +200,15 @@ class LiveAttacker:
 
     def wait_pushes(self, timeout_s: float) -> bool:
         """Wait until every parameter push has its answer (the node is spun elsewhere)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self._lock:
-                if all(e["result"] != "pending" for e in self.param_results):
-                    return True
-            time.sleep(0.02)
-        return False
+        with self._lock:
+            pending = list(self._pending)
+        _, not_done = concurrent.futures.wait(pending, timeout=timeout_s)
+        return not not_done
 
     def close(self) -> None:
         """No more attacks: the timer's next call cancels it (see ``_tick``)."""
         self._closed = True
+        self._calls.shutdown(wait=False, cancel_futures=True)
 
     def report(self) -> dict[str, Any]:
         with self._lock:
@@ -254,25 +236,18 @@ def simulated_flags(
     node: Any, cars: Iterable[str], timeout_s: float = PARAM_TIMEOUT_S
 ) -> dict[str, bool | None]:
     """Each car's ``simulated`` parameter (None: no answer, or a controller without it)."""
-    from rclpy.parameter_client import AsyncParameterClient  # noqa: PLC0415
+    from sats_car_ros.car_client import CarClient  # noqa: PLC0415
 
     out: dict[str, bool | None] = {}
     for car in cars:
-        client = AsyncParameterClient(node, f"/{car}/controller")
-        if not client.wait_for_services(timeout_sec=timeout_s):
-            out[car] = None
-            continue
-        future = client.get_parameters(["simulated"])
-        deadline = time.monotonic() + timeout_s
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        value = None
-        if future.done() and future.result() is not None:
-            values = future.result().values
-            # PARAMETER_BOOL is 1; an undeclared parameter comes back as NOT_SET (0).
-            if values and values[0].type == 1:
-                value = bool(values[0].bool_value)
-        out[car] = value
+        client = CarClient(node, car, watch=False)
+        try:
+            read = client.get_parameters(["simulated"], timeout_s)
+        finally:
+            client.close()
+        value = read.values.get("simulated")
+        # An undeclared parameter comes back as NOT_SET (None); only a bool counts.
+        out[car] = value if read.ok and isinstance(value, bool) else None
     return out
 
 

@@ -77,7 +77,8 @@ from sats_bag.bagio import read_info
 from sats_bag.report import make_report
 from sats_car_msgs.msg import CarStatus, GpsData, MasterCommand
 from sats_car_ros import interfaces
-from sats_car_ros.integrity import KEY_ENV, KEY_FILE_ENV, write_key_file
+from sats_car_ros.car_client import CarClient
+from sats_car_ros.integrity import KEY_ENV, KEY_FILE_ENV, load_key, write_key_file
 from sats_car_ros.master_node import HEARTBEAT_PERIOD_S, MasterNode, start_in_thread
 from sats_car_ros.pwm import VirtualPwm
 from sats_car_ros.qos import CLOCK_QOS, COMMAND_READER_QOS, RECEIVED_QOS, TRUTH_QOS, profile
@@ -862,22 +863,27 @@ class Station:
 
     def cars_not_ready(self, names: list[str], timeout_s: float = 10.0) -> list[str]:
         """The cars not yet heard, receiving sensor data and hearing ``/master`` (arming a car
-        whose hub has not reached it would latch it at once on stale data)."""
+        whose hub has not reached it would latch it at once on stale data); then the station
+        subscribes to each (its discovery timer runs on simulated time, held here)."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            self.master.discover()
-            statuses = self.master.car_statuses()
+        key = load_key()  # the run's (run_key): a car's status counts when the car signed it
+        # On the station node: its clock is simulated time, the one the statuses are signed on.
+        clients = {n: CarClient(self.master, n, status_key=key) for n in names}
+        try:
             missing = [
                 n
-                for n in names
-                if not (
-                    statuses.get(n, {}).get("sensor_age", math.inf) < 0.2
-                    and statuses.get(n, {}).get("master_age", math.inf) < 0.3
+                for n, client in clients.items()
+                if client.wait_for_status(
+                    lambda s: s.sensor_age < 0.2 and s.master_age < 0.3,
+                    deadline - time.monotonic(),
                 )
+                is None
             ]
-            if not missing or time.monotonic() > deadline:
-                return missing
-            time.sleep(0.1)
+        finally:
+            for client in clients.values():
+                client.close()
+        self.master.discover()
+        return missing
 
     def close(self) -> None:
         self._world.on_truth = None  # the world thread must not publish on destroyed nodes
