@@ -158,21 +158,19 @@ def test_arm_estop_and_push_to_chosen_cars(fleet: Fleet) -> None:
 
 
 def test_parameter_values_reach_exactly_the_chosen_car(fleet: Fleet) -> None:
-    from rclpy.parameter_client import AsyncParameterClient
+    from sats_car_ros.car_client import CarClient
 
     m = fleet.master
     results = m.push({"kp": 0.9, "h": 0.8}, ["bb2"], "test").result(timeout=20)
     assert results["bb2"]["result"] == "applied"
 
-    def value(car: str, name: str) -> float:
-        client = AsyncParameterClient(fleet.side.node, f"/{car}/controller")
-        assert client.wait_for_services(timeout_sec=5.0)
-        future = client.get_parameters([name])
-        assert wait_for(future.done, 5.0)
-        return future.result().values[0].double_value
+    def values(car: str) -> tuple[float, float]:
+        read = CarClient(fleet.side.node, car, watch=False).get_parameters(["kp", "h"], 10.0)
+        assert read.ok, read
+        return read.values["kp"], read.values["h"]
 
-    assert (value("bb2", "kp"), value("bb2", "h")) == (0.9, 0.8)
-    assert (value("bb1", "kp"), value("bb1", "h")) == (1.0, 0.5)
+    assert values("bb2") == (0.9, 0.8)
+    assert values("bb1") == (1.0, 0.5)
 
 
 def test_audit_is_published_for_the_bags(fleet: Fleet) -> None:

@@ -167,9 +167,8 @@ def test_params_file_is_applied_at_start_up_under_the_command_line(
 ) -> None:
     """Two files (the original loaded two per car): the later wins over the earlier, and a
     value given with -p wins over both."""
-    from rclpy.parameter_client import AsyncParameterClient
-
-    from helpers.ros import SpinningNode, start_process, stop_process, wait_for
+    from helpers.ros import SpinningNode, start_process, stop_process
+    from sats_car_ros.car_client import CarClient
     from sats_car_ros.pwm import VirtualPwm
 
     VirtualPwm(tmp_path / "pwm")
@@ -183,12 +182,12 @@ def test_params_file_is_applied_at_start_up_under_the_command_line(
     )  # fmt: skip
     side = SpinningNode(ros_context, "sats_test_params")
     try:
-        client = AsyncParameterClient(side.node, "/bbt/controller")
-        assert client.wait_for_services(timeout_sec=30.0)
+        client = CarClient(side.node, "bbt", watch=False)
+        assert client.wait_for_parameter_services(30.0)
         names = ["kp", "kd", "ll_kp", "aL", "controller_rate"]
-        future = client.get_parameters(names)
-        assert wait_for(future.done, 10.0)
-        got = [v.double_value for v in future.result().values]
+        read = client.get_parameters(names, 10.0)
+        assert read.ok, read
+        got = [read.values[n] for n in names]
         # controller_rate is read-only (restart): the start-up file still sets it.
         assert got == [0.5, 1.1, 1.35, -3.0, 40.0]
     finally:

@@ -195,13 +195,15 @@ class Fleet:
         return all(p.read_duty_ns() == NEUTRAL for p in self.pwm.values())
 
     def params(self, car: str, names: list[str]) -> list[float]:
-        from rclpy.parameter_client import AsyncParameterClient
+        from sats_car_ros.car_client import CarClient
 
-        client = AsyncParameterClient(self.side.node, f"/{car}/controller")
-        assert client.wait_for_services(timeout_sec=10.0), f"{car}: no parameter service"
-        future = client.get_parameters(names)
-        assert wait_for(future.done, 10.0), f"{car}: get_parameters timed out"
-        return [v.double_value for v in future.result().values]
+        client = CarClient(self.side.node, car, watch=False)
+        try:
+            read = client.get_parameters(names, 10.0)
+        finally:
+            client.close()
+        assert read.ok, f"{car}: {read.reason}"
+        return [float(read.values[n]) for n in names]
 
     def status(self) -> dict[str, Any]:
         with urllib.request.urlopen(self.url + "api/status", timeout=10) as response:

@@ -19,26 +19,22 @@ from typing import Any
 import pytest
 from station_fleet import ARTIFACTS, TOKEN, Fleet, open_station
 
-from helpers.ros import wait_for
-
 pytestmark = pytest.mark.dds
 
 
 def car_values(fleet: Fleet, car: str) -> dict[str, Any]:
     """Every controller parameter of ``car``, from its own parameter service."""
-    from rclpy.parameter import parameter_value_to_python
-    from rclpy.parameter_client import AsyncParameterClient
-
+    from sats_car_ros.car_client import CarClient
     from sats_car_ros.params import SPECS
 
     names = [s.name for s in SPECS if not s.read_only]
-    client = AsyncParameterClient(fleet.side.node, f"/{car}/controller")
-    assert client.wait_for_services(timeout_sec=10.0)
-    future = client.get_parameters(names)
-    assert wait_for(future.done, 10.0)
-    return {
-        n: parameter_value_to_python(v) for n, v in zip(names, future.result().values, strict=True)
-    }
+    client = CarClient(fleet.side.node, car, watch=False)
+    try:
+        read = client.get_parameters(names, 10.0)
+    finally:
+        client.close()
+    assert read.ok, read
+    return read.values
 
 
 def push(fleet: Fleet, config: dict[str, Any], cars: list[str]) -> None:
