@@ -6,7 +6,6 @@ cleanly when the car is not there or does not answer."""
 from __future__ import annotations
 
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from helpers.ros import SpinningNode, driving_args, start_process, stop_process, wait_for
+from helpers import ros
 
 pytestmark = pytest.mark.dds
 
@@ -27,30 +26,15 @@ class Car:
     """One controller process with its virtual PWM, fed sensor data by the test."""
 
     def __init__(self, context: Any, tmp: Path, name: str, *extra: str) -> None:
-        from rclpy.qos import qos_profile_sensor_data
-
-        from sats_car_msgs.msg import SensorData
         from sats_car_ros.pwm import VirtualPwm
 
         self.name = name
         self.pwm = VirtualPwm(tmp / "pwm")
-        self.side = SpinningNode(context, "sats_test_client")
-        sensor = self.side.node.create_publisher(
-            SensorData, f"/{name}/sensor_data", qos_profile_sensor_data
-        )
-        self._stop = threading.Event()
-
-        def feed() -> None:
-            while not self._stop.wait(0.02):
-                msg = SensorData()
-                msg.front.distance = 2.0
-                sensor.publish(msg)
-
-        self._feeder = threading.Thread(target=feed, daemon=True)
-        self._feeder.start()
-        self.proc: subprocess.Popen[str] = start_process(
+        self.side = ros.SpinningNode(context, "sats_test_client")
+        self.feed = ros.SensorFeed(self.side.node, [f"/{name}/sensor_data"])
+        self.proc: subprocess.Popen[str] = ros.start_process(
             ["sats-controller", "--ros-args", "-r", f"__ns:=/{name}", "-p",
-             f"pwm_root:={self.pwm.root}", *driving_args(), *extra]
+             f"pwm_root:={self.pwm.root}", *ros.driving_args(), *extra]
         )  # fmt: skip
 
     def moving(self) -> bool:
@@ -58,9 +42,8 @@ class Car:
         return left > NEUTRAL + 10_000 and right < NEUTRAL - 10_000
 
     def close(self) -> str:
-        self._stop.set()
-        self._feeder.join(timeout=1.0)
-        out = stop_process(self.proc)
+        self.feed.close()
+        out = ros.stop_process(self.proc)
         self.side.close()
         return out
 
@@ -83,20 +66,11 @@ def keyed(ros_context: Any, tmp_path: Path) -> Iterator[tuple[Car, Any]]:
     master = MasterNode(command_key_file=key_file, context=ros_context)
     executor = MultiThreadedExecutor(num_threads=2, context=ros_context)
     executor.add_node(master)
-    done = threading.Event()
-
-    def spin() -> None:
-        while not done.is_set():
-            executor.spin_once(timeout_sec=0.05)
-
-    spinner = threading.Thread(target=spin, daemon=True)
-    spinner.start()
+    spun = ros.SpunExecutor(executor)
     try:
         yield car, master
     finally:
-        done.set()
-        spinner.join(timeout=2.0)
-        executor.shutdown()
+        spun.close()
         master.destroy_node()
         out = car.close()
         assert "Traceback" not in out, out[-3000:]
@@ -126,7 +100,7 @@ def test_a_keyed_car_is_driven_by_signed_commands_only(keyed: tuple[Car, Any]) -
         lambda s: s.armed and s.command_velocity == pytest.approx(1.0), 10.0
     )
     assert driving is not None, client.latest_status
-    assert wait_for(car.moving, 10.0), car.pwm.read_duty_ns()
+    assert ros.wait_for(car.moving, 10.0), car.pwm.read_duty_ns()
 
     # An unsigned command (what the old sats-characterize sent) is refused and counted.
     assert unsigned.wait_for_car_reader(10.0)
@@ -222,7 +196,7 @@ def test_a_car_whose_services_never_answer_times_out(ros_context: Any) -> None:
     from sats_car_ros.car_client import CarClient
 
     mute = rclpy.create_node("controller", namespace="/bbmute", context=ros_context)
-    side = SpinningNode(ros_context, "sats_test_asker")
+    side = ros.SpinningNode(ros_context, "sats_test_asker")
     try:
         client = CarClient(side.node, "bbmute", watch=False)
         assert client.wait_for_parameter_services(30.0), "the mute node's services not found"

@@ -18,6 +18,7 @@ from typing import Any
 
 import pytest
 
+from helpers.ros import SpunExecutor
 from sats_car_ros.characterize_car import idle_fields, pwm_fields
 from sats_car_ros.motor import MotorParams
 
@@ -93,15 +94,9 @@ class StandInCar:
         self._status_msg = CarStatus
         self.node.create_timer(0.02, self._tick)
         self.node.create_timer(0.1, self._status)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.02)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(self.node)
+        self.spun = SpunExecutor(executor)
 
     def _on_command(self, msg: Any) -> None:
         from sats_car_ros.auth import COMMAND_FIELDS
@@ -176,9 +171,7 @@ class StandInCar:
         self.status_pub.publish(msg)
 
     def close(self) -> None:
-        self._stop.set()
-        self.thread.join(10)
-        self.executor.shutdown()
+        self.spun.close()
         self.node.destroy_node()
 
     def pwm_seen(self) -> list[tuple[bool, float, float]]:

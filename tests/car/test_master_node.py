@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from helpers.ros import SpinningNode, driving_args, start_process, stop_process, wait_for
+from helpers import ros
 
 pytestmark = pytest.mark.dds
 
@@ -21,54 +21,28 @@ CARS = ("bb1", "bb2")
 class Fleet:
     def __init__(self, context: Any, tmp: Path) -> None:
         from rclpy.executors import MultiThreadedExecutor
-        from rclpy.qos import qos_profile_sensor_data
 
-        from sats_car_msgs.msg import SensorData
         from sats_car_ros.master_node import MasterNode
         from sats_car_ros.pwm import VirtualPwm
 
         self.pwm = {c: VirtualPwm(tmp / c) for c in CARS}
         self.procs = [
-            start_process(
+            ros.start_process(
                 # This test is about the station: a stale-data or heartbeat stop from a thread
                 # starved on a loaded machine (each tested on its own in test_controller_node.py)
                 # must not latch first and hide the e-stop's reason.
                 ["sats-controller", "--ros-args", "-r", f"__ns:=/{c}", "-p",
                  f"pwm_root:={tmp / c}", "-p", "sensor_timeout:=0.5", "-p", "master_timeout:=1.0",
-                 *driving_args()]
+                 *ros.driving_args()]
             )
             for c in CARS
         ]  # fmt: skip
         self.master = MasterNode(context=context)
         self.executor = MultiThreadedExecutor(num_threads=2, context=context)
         self.executor.add_node(self.master)
-        import threading
-
-        self._stop = threading.Event()
-        self._spin = threading.Thread(target=self._spin_loop, daemon=True)
-        self._spin.start()
-        self.side = SpinningNode(context, "sats_test_hub")
-        self.sensor = {
-            c: self.side.node.create_publisher(
-                SensorData, f"/{c}/sensor_data", qos_profile_sensor_data
-            )
-            for c in CARS
-        }
-        self._feeder = threading.Thread(target=self._feed, daemon=True)
-        self._feeder.start()
-
-    def _spin_loop(self) -> None:
-        while not self._stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def _feed(self) -> None:
-        from sats_car_msgs.msg import SensorData
-
-        while not self._stop.wait(0.02):
-            for pub in self.sensor.values():
-                msg = SensorData()
-                msg.front.distance = 2.0
-                pub.publish(msg)
+        self._spun = ros.SpunExecutor(self.executor)
+        self.side = ros.SpinningNode(context, "sats_test_hub")
+        self.feed = ros.SensorFeed(self.side.node, [f"/{c}/sensor_data" for c in CARS])
 
     def arm(self) -> None:
         assert self.master.confirm_arm(self.master.request_arm("test"), "test")
@@ -78,13 +52,11 @@ class Fleet:
         return left > 1_510_000 and right < 1_490_000
 
     def close(self) -> None:
-        self._stop.set()
-        self._feeder.join(timeout=1)
-        self._spin.join(timeout=2)
+        self.feed.close()
+        self._spun.close()
         for p in self.procs:
-            stop_process(p)
+            ros.stop_process(p)
         self.side.close()
-        self.executor.shutdown()
         self.master.destroy_node()
 
 
@@ -92,13 +64,13 @@ class Fleet:
 def fleet(ros_context: Any, tmp_path: Path) -> Iterator[Fleet]:
     f = Fleet(ros_context, tmp_path)
     try:
-        assert wait_for(lambda: f.master.discover() == list(CARS), 30.0), "cars not discovered"
-        assert wait_for(
+        assert ros.wait_for(lambda: f.master.discover() == list(CARS), 30.0), "cars not discovered"
+        assert ros.wait_for(
             lambda: all(c["last_heard_s"] is not None for c in f.master.snapshot()["cars"]), 20.0
         ), "no status from the cars"
         # Arm only once every car gets sensor data (else it latches on stale data at once) and
         # hears /master (a reader matched after the arm's off -> on gets only the latched on).
-        assert wait_for(
+        assert ros.wait_for(
             lambda: all(
                 s.get("sensor_age", 1e9) < 0.2 and s.get("master_age", 1e9) < 0.3
                 for s in (f.master.car_statuses().get(c, {}) for c in CARS)
@@ -123,11 +95,11 @@ def test_arm_estop_and_push_to_chosen_cars(fleet: Fleet) -> None:
     assert {c: r["result"] for c, r in results.items()} == {"bb1": "applied", "bb2": "applied"}
     assert not m.confirm_arm("wrong", "test")
     fleet.arm()
-    assert wait_for(lambda: fleet.moving("bb1") and fleet.moving("bb2"), 5.0), (
+    assert ros.wait_for(lambda: fleet.moving("bb1") and fleet.moving("bb2"), 5.0), (
         m.car_statuses(),
         {c: p.read_duty_ns() for c, p in fleet.pwm.items()},
     )
-    assert wait_for(lambda: all(c["armed"] for c in m.snapshot()["cars"]), 3.0)
+    assert ros.wait_for(lambda: all(c["armed"] for c in m.snapshot()["cars"]), 3.0)
 
     # A parameter push to bb1 only.
     results = m.push({"kp": 1.3}, ["bb1"], "test").result(timeout=20)
@@ -148,9 +120,9 @@ def test_arm_estop_and_push_to_chosen_cars(fleet: Fleet) -> None:
     assert all(c["armed"] for c in m.snapshot()["cars"]), m.car_statuses()
     t0 = time.monotonic()
     m.estop("test")
-    assert wait_for(lambda: all(p.read_duty_ns() == NEUTRAL for p in fleet.pwm.values()), 1.0)
+    assert ros.wait_for(lambda: all(p.read_duty_ns() == NEUTRAL for p in fleet.pwm.values()), 1.0)
     assert time.monotonic() - t0 < 0.25
-    assert wait_for(lambda: all(c["reason"] == "e-stop" for c in m.snapshot()["cars"]), 2.0), (
+    assert ros.wait_for(lambda: all(c["reason"] == "e-stop" for c in m.snapshot()["cars"]), 2.0), (
         m.car_statuses()
     )
     ops = [e["operation"] for e in m.snapshot()["audit"]]
@@ -181,7 +153,7 @@ def test_audit_is_published_for_the_bags(fleet: Fleet) -> None:
     got: list[Any] = []
     fleet.side.node.create_subscription(String, "/station/audit", got.append, AUDIT_QOS)
     fleet.master.estop("operator@test")
-    assert wait_for(lambda: any(json.loads(m.data)["who"] == "operator@test" for m in got), 5.0)
+    assert ros.wait_for(lambda: any(json.loads(m.data)["who"] == "operator@test" for m in got), 5.0)
 
 
 def test_many_concurrent_pushes_all_complete(fleet: Fleet) -> None:

@@ -8,14 +8,21 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from helpers.ros import SpinningNode, driving_args, start_process, stop_process, wait_for
+from helpers.ros import (
+    SensorFeed,
+    SpinningNode,
+    SpunExecutor,
+    driving_args,
+    start_process,
+    stop_process,
+    wait_for,
+)
 
 pytestmark = pytest.mark.dds
 
@@ -28,9 +35,8 @@ class Bench:
     """The test's side of one car: its sensor data, its status, its virtual PWM folder."""
 
     def __init__(self, context: Any, tmp: Path) -> None:
-        from rclpy.qos import qos_profile_sensor_data
 
-        from sats_car_msgs.msg import CarStatus, SensorData
+        from sats_car_msgs.msg import CarStatus
         from sats_car_ros.pwm import VirtualPwm
         from sats_car_ros.qos import STATUS_QOS
 
@@ -41,19 +47,7 @@ class Bench:
             CarStatus, f"{NS}/status", lambda m: self.statuses.append((time.monotonic(), m)),
             STATUS_QOS,
         )  # fmt: skip
-        sensor = self.side.node.create_publisher(
-            SensorData, f"{NS}/sensor_data", qos_profile_sensor_data
-        )
-        self._stop = threading.Event()
-
-        def feed() -> None:
-            while not self._stop.wait(0.02):
-                msg = SensorData()
-                msg.front.distance = 2.0
-                sensor.publish(msg)
-
-        self._feeder = threading.Thread(target=feed, daemon=True)
-        self._feeder.start()
+        self.feed = SensorFeed(self.side.node, [f"{NS}/sensor_data"])
 
     def controller(self, *extra: str) -> subprocess.Popen[str]:
         return start_process(
@@ -72,8 +66,7 @@ class Bench:
         return self.pwm.read_duty_ns() == (NEUTRAL, NEUTRAL)
 
     def close(self) -> None:
-        self._stop.set()
-        self._feeder.join(timeout=1.0)
+        self.feed.close()
         self.side.close()
 
 
@@ -184,14 +177,7 @@ def test_a_car_that_starts_after_the_station_gets_the_current_command(
     master = MasterNode(command_key_file=key_file, context=ros_context)
     executor = MultiThreadedExecutor(num_threads=2, context=ros_context)
     executor.add_node(master)
-    spinning = threading.Event()
-
-    def spin() -> None:
-        while not spinning.is_set():
-            executor.spin_once(timeout_sec=0.05)
-
-    spinner = threading.Thread(target=spin, daemon=True)
-    spinner.start()
+    spun = SpunExecutor(executor)
     first = bench.controller(*key_args)
     late = None
     try:
@@ -221,8 +207,6 @@ def test_a_car_that_starts_after_the_station_gets_the_current_command(
             stop_process(first)
         if late is not None:
             stop_process(late)
-        spinning.set()
-        spinner.join(timeout=2.0)
-        executor.shutdown()
+        spun.close()
         master.destroy_node()
         bench.close()

@@ -45,6 +45,53 @@ class SpinningNode:
         self.node.destroy_node()
 
 
+class SpunExecutor:
+    """An executor (a station's two-thread one, say) spun by a thread of the test until
+    ``close()``, which also shuts it down."""
+
+    def __init__(self, executor: Any) -> None:
+        self.executor = executor
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown()
+
+
+class SensorFeed:
+    """A hub's stand-in: ``SensorData`` (the car ahead 2 m away) on each of ``topics`` every
+    20 ms, from a thread of its own, until ``close()``."""
+
+    def __init__(self, node: Node, topics: list[str]) -> None:
+        from rclpy.qos import qos_profile_sensor_data
+
+        from sats_car_msgs.msg import SensorData
+
+        self._msg = SensorData
+        self._pubs = [node.create_publisher(SensorData, t, qos_profile_sensor_data) for t in topics]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._feed, daemon=True)
+        self._thread.start()
+
+    def _feed(self) -> None:
+        while not self._stop.wait(0.02):
+            for pub in self._pubs:
+                msg = self._msg()
+                msg.front.distance = 2.0
+                pub.publish(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+
+
 def wait_for(predicate: Callable[[], Any], timeout_s: float, period_s: float = 0.005) -> Any:
     """Poll ``predicate`` until it returns something truthy; return it, or None on timeout."""
     deadline = time.monotonic() + timeout_s
