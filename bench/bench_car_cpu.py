@@ -63,7 +63,8 @@ import yaml  # type: ignore[import-untyped]
 from bench_launch import children_of, kib
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from sats_car_msgs.msg import CarCommand, CarStatus, ControllerCommand, MasterCommand
+from sats_car_msgs.msg import ControllerCommand, MasterCommand
+from sats_car_ros.car_client import CarClient
 from sats_car_ros.pwm import VirtualPwm
 from sats_car_ros.runtime import make_executor, spin
 from sats_car_ros.track import default_track_file
@@ -141,7 +142,6 @@ class Station:
         self.leader = False
         self.lock = threading.Lock()
         self.stamps: list[int] = []
-        self.missed_ticks: int | None = None
         self.beats = 0
         latched = QoSProfile(
             depth=1,
@@ -150,7 +150,7 @@ class Station:
         )
         self._latched = latched
         self._master = node.create_publisher(MasterCommand, "/master", latched)
-        self._command: Any = None
+        self._car: Any = None  # the car's CarClient
         self._subs: list[Any] = []
         node.create_timer(0.1, self._beat)
         node.create_timer(1.0, self._send_command)
@@ -158,22 +158,18 @@ class Station:
     def attach(self, name: str, leader: bool) -> None:
         with self.lock:
             self.name, self.leader = name, leader
-            self.stamps, self.missed_ticks, self.beats = [], None, 0
+            self.stamps, self.beats = [], 0
         for sub in self._subs:
             self.node.destroy_subscription(sub)
-        if self._command is not None:
-            self.node.destroy_publisher(self._command)
-        # Latched, as the station's: a transient-local writer also serves the volatile reader
-        # of today's controller, and the baseline tree's controller asks for transient local.
-        self._command = self.node.create_publisher(
-            CarCommand, f"/{name}/car_command", self._latched
-        )
+        if self._car is not None:
+            self._car.close()
+        # As the station talks to a car (latched car_command and status: a transient-local
+        # writer also serves the volatile reader of today's controller, and the baseline
+        # tree's controller asks for transient local).
+        self._car = CarClient(self.node, name, sensor=False)
         self._subs = [
             self.node.create_subscription(
                 ControllerCommand, f"/{name}/controller_command", self._on_command, 50
-            ),
-            self.node.create_subscription(
-                CarStatus, f"/{name}/status", self._on_status, self._latched
             ),
         ]
 
@@ -187,25 +183,19 @@ class Station:
         self._master.publish(msg)
 
     def _send_command(self) -> None:
-        if self._command is None:
+        if self._car is None:
             return
-        msg = CarCommand()
-        msg.hl_active = msg.ll_active = True
-        msg.vel_mode = self.leader
-        msg.command_velocity = 1.0 if self.leader else 0.0
-        self._command.publish(msg)
+        self._car.send({"hl_active": True, "ll_active": True, "vel_mode": self.leader,
+                        "command_velocity": 1.0 if self.leader else 0.0})  # fmt: skip
 
     def _on_command(self, msg: Any) -> None:
         with self.lock:
             self.stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 
-    def _on_status(self, msg: Any) -> None:
-        with self.lock:
-            self.missed_ticks = int(msg.missed_ticks)
-
     def snapshot(self) -> tuple[int, int | None]:
+        status = self._car.latest_status if self._car is not None else None
         with self.lock:
-            return len(self.stamps), self.missed_ticks
+            return len(self.stamps), None if status is None else int(status.missed_ticks)
 
 
 def period_figures(stamps: list[int]) -> dict[str, float]:

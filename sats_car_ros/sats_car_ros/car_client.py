@@ -101,13 +101,15 @@ def command_fields(msg: CarCommand) -> dict[str, Any]:
 class CarClient:
     """One car: commands, parameters, status and sensor data (see the module docstring).
 
-    ``command_signer``/``push_signer``: sign what goes to a keyed car (``Signers.session``);
+    ``command_signer``/``push_signer``: sign what goes to a keyed car (``Signers.session``).
     ``status_key``: take only statuses the car signed with it (the others are counted in
-    ``refused_statuses``); ``watch``: subscribe to status and sensor data (the station has
-    its own status readers); ``status_qos``: the contract's latched reader by default (the
-    car's last status at once), a volatile one to hear a stand-in's plain publisher too;
-    ``resend_to_new_car``: a controller of this car that starts after
-    the last command gets it again (it reads car_command volatile: no history reaches it).
+    ``refused_statuses``). ``watch``: subscribe to status and sensor data (the station has
+    its own status readers); ``sensor``: sensor data too (a 50 Hz reader more on the car's
+    hub: not for a client that only waits for a status). ``status_qos``: the contract's
+    latched reader by default (the car's last status at once), a volatile one to hear a
+    stand-in's plain publisher too. ``resend_to_new_car``: a controller of this car that
+    starts after the last command gets it again (it reads car_command volatile: no history
+    reaches it).
     """
 
     def __init__(
@@ -120,6 +122,7 @@ class CarClient:
         status_key: bytes | None = None,
         executor: Any = None,
         watch: bool = True,
+        sensor: bool = True,
         sensor_depth: int = 50,
         status_qos: Any = STATUS_QOS,
         on_sensor: Callable[[SensorData], None] | None = None,
@@ -154,6 +157,7 @@ class CarClient:
             self._subs.append(
                 node.create_subscription(CarStatus, self.status_topic, self._on_status, status_qos)
             )
+        if watch and sensor:
             # Best effort takes reliable and best-effort publishers alike; deep enough that a
             # second of samples waits for a slow spin.
             sensor_qos = profile(interfaces.SENSOR_READER_QOS.with_depth(sensor_depth))

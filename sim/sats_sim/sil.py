@@ -868,7 +868,7 @@ class Station:
         deadline = time.monotonic() + timeout_s
         key = load_key()  # the run's (run_key): a car's status counts when the car signed it
         # On the station node: its clock is simulated time, the one the statuses are signed on.
-        clients = {n: CarClient(self.master, n, status_key=key) for n in names}
+        clients = {n: CarClient(self.master, n, status_key=key, sensor=False) for n in names}
         try:
             missing = [
                 n
