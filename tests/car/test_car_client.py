@@ -133,6 +133,8 @@ def test_a_status_signed_under_another_key_is_refused_and_counted(
     assert wrong.wait_for_status(lambda s: True, 1.0) is None
     assert wrong.latest_status is None
     assert wrong.refused_statuses > 0 and wrong.last_refusal == "bad_mac"
+    right.close()
+    wrong.close()
 
 
 def test_parameters_are_read_and_set_with_the_cars_answer(ros_context: Any, tmp_path: Path) -> None:
