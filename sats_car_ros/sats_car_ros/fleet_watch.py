@@ -34,10 +34,10 @@ from rcl_interfaces.msg import ParameterEvent
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
-from rclpy.parameter_client import AsyncParameterClient
 
 from sats_car_msgs.msg import CarStatus, GpsData
 from sats_car_ros import interfaces
+from sats_car_ros.car_client import CarClient
 from sats_car_ros.params import SPECS
 from sats_car_ros.path import GeoPath
 from sats_car_ros.qos import PARAMETER_EVENTS_READER_QOS as PARAMETER_EVENTS_QOS
@@ -96,7 +96,7 @@ class FleetWatch:
         self.map = FleetMap()
         self._group = MutuallyExclusiveCallbackGroup()
         self._subs: dict[str, list[Any]] = {}
-        self._clients: dict[str, AsyncParameterClient] = {}
+        self._clients: dict[str, CarClient] = {}
         self._params: dict[str, dict[str, Any]] = {}  # what the map needs, by car
         self._asked: dict[str, float] = {}  # when the map's parameters were last asked for
         self._listeners: list[StatusListener] = []
@@ -193,11 +193,11 @@ class FleetWatch:
 
     # Parameters -----------------------------------------------------------------------------
 
-    def _client(self, car: str) -> AsyncParameterClient:
+    def _client(self, car: str) -> CarClient:
         with self._lock:
             client = self._clients.get(car)
             if client is None:
-                client = AsyncParameterClient(self.node, f"/{car}/controller")
+                client = CarClient(self.node, car, watch=False)
                 self._clients[car] = client
             return client
 
@@ -205,24 +205,10 @@ class FleetWatch:
         """``{"parameters": {name: value}, "read_ms": ...}`` or ``{"error": why}``; at most
         ``timeout_s`` (runs in the pool)."""
         start = time.monotonic()
-        client = self._client(car)
-        if not client.wait_for_services(timeout_sec=timeout_s):
-            return {"error": "no parameter service"}
-        names = list(names)
-        future = client.get_parameters(names)
-        deadline = start + timeout_s
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.005)
-        if not future.done():
-            future.cancel()
-            return {"error": f"parameter service did not answer in {timeout_s:g} s"}
-        values = future.result().values
-        out = {}
-        for name, value in zip(names, values, strict=False):
-            with contextlib.suppress(Exception):  # NOT_SET or an odd type: left out
-                python = parameter_value_to_python(value)
-                if python is not None:
-                    out[name] = python
+        read = self._client(car).get_parameters(list(names), timeout_s)
+        if not read.ok:
+            return {"error": read.reason}
+        out = {n: v for n, v in read.values.items() if v is not None}  # NOT_SET: left out
         return {"parameters": out, "read_ms": round((time.monotonic() - start) * 1e3, 1)}
 
     def _got_map_params(self, car: str, future: concurrent.futures.Future[dict[str, Any]]) -> None:
