@@ -290,7 +290,9 @@ class CarClient:
             self.sent += 1
             if self._resend:
                 self._held = dict(fields)
-                self._served = self._car_readers() if self._graph_explains_matches() else set()
+                # Only when the graph and the matching agree: a controller listed and not yet
+                # matched has not had it, and must still get the re-send on its match.
+                self._served = self._car_readers() if self._graph_agrees() else set()
         return msg
 
     def wait_acked(self, timeout_s: float) -> bool:
@@ -308,12 +310,13 @@ class CarClient:
         return {bytes(i.endpoint_gid) for i in self._readers()
                 if i.node_name == CONTROLLER and i.node_namespace == ns}  # fmt: skip
 
-    def _graph_explains_matches(self) -> bool:
-        """Whether the graph names the node of every reader the publisher matched (it lags
-        the matching now and then: a reader that matched is not always listed yet)."""
+    def _graph_agrees(self) -> bool:
+        """Whether the graph lists, with its node, exactly the readers the publisher matched
+        (every reader of car_command matches this writer's QoS). The two come from separate
+        discovery traffic: now and then one is ahead of the other for a moment."""
         readers = self._readers()
         known = all(i.node_name != _UNKNOWN_NODE for i in readers)
-        return known and self.publisher.get_subscription_count() <= len(readers)
+        return known and self.publisher.get_subscription_count() == len(readers)
 
     def car_reader_matched(self) -> bool:
         """Whether this car's own controller reads car_command from this client now (any
@@ -347,16 +350,18 @@ class CarClient:
         """A reader matched: re-send the held command if it is a controller of this car that
         does not have it yet. A re-send reaches every reader (DDS has no other way), so it
         goes out only for the car, never for a recorder or another tool that joined; a match
-        the graph cannot name yet is looked at again until it can."""
+        the graph cannot name yet is looked at again until it can. Where the graph and the
+        matching disagreed at the last send, the next match re-sends: a copy too many at
+        worst, never a controller left without its command."""
         with self._lock:
             if self._held is None:
                 return
             new = self._car_readers() - self._served
-            explained = self._graph_explains_matches()
+            agrees = self._graph_agrees()
             held = self._held
         if new:
             self.send(held)
-        elif not explained and time.monotonic() < self._recheck_until:
+        elif not agrees and time.monotonic() < self._recheck_until:
             self._start_recheck()
             return
         self._stop_recheck()

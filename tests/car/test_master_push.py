@@ -67,7 +67,11 @@ def test_a_reader_that_joins_later_gets_no_second_copy(
         assert ros.wait_for(lambda: len(heard) == 1, 10.0), len(heard)
         # A recorder starts: the station's writer matches it, and it alone is new.
         late, late_heard, sub = recorder(ros_context, "sats_test_late", "/bbr/car_command")
-        assert ros.wait_for(lambda: sub.get_publisher_count() == 1, 10.0)  # the station's writer
+        # Matched on both sides (each side sees the match on its own): the recorder reads the
+        # station's writer, and that writer serves the car, the first reader and the recorder.
+        writer = m._car_clients["bbr"].publisher
+        assert ros.wait_for(lambda: sub.get_publisher_count() == 1, 10.0)
+        assert ros.wait_for(lambda: writer.get_subscription_count() == 3, 10.0)
         assert m.push(drive(0.7), ["bbr"], "test").result(timeout=30)["bbr"]["result"] == "applied"
         # Everything the station sent is in order on one reliable writer: once the second
         # push is in, a re-send of the first (the old behaviour) would have come before it.
@@ -75,6 +79,7 @@ def test_a_reader_that_joins_later_gets_no_second_copy(
             lambda: any(c.command_velocity == pytest.approx(0.7) for c in heard), 10.0
         )
         assert [round(c.command_velocity, 3) for c in heard] == [1.0, 0.7]
+        assert ros.wait_for(lambda: late_heard, 10.0)
         assert [round(c.command_velocity, 3) for c in late_heard] == [0.7]
     finally:
         first.close()
