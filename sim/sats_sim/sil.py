@@ -92,7 +92,7 @@ from sats_sim.attacks import Attack, SensorFrame, Tamper, View, load_scenario
 from sats_sim.car_file import sim_car_file
 from sats_sim.dynamics import CarParams, CarState, Dynamics
 from sats_sim.fast import FOLLOWER_VALUES, START_GAP_M, place_cars
-from sats_sim.sensors import NoiseParams, Reading, SensorModel
+from sats_sim.sensors import Contacts, NoiseParams, Reading, SensorModel, plate_view
 from sats_sim.track import default_track_file, load_track
 from sats_sim.verdict import DEFAULT_BAND_M, Judge
 
@@ -406,7 +406,7 @@ class World:
         self.realtime = realtime
         self.t_ns = T0_NS
         self.steps = 0
-        self.collisions = 0
+        self.contacts = Contacts(len(cars))
         self.sync: Lockstep | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -430,6 +430,11 @@ class World:
         self.network_report: dict[str, Any] = {}  # what the rogue node sent and got back
 
     @property
+    def collisions(self) -> int:
+        """Contacts between a car and the one ahead so far (``sensors.Contacts``)."""
+        return self.contacts.count
+
+    @property
     def t(self) -> float:
         """Simulated time, seconds (``/clock``)."""
         return self.t_ns * 1e-9
@@ -440,14 +445,9 @@ class World:
             ahead = self.cars[k - 1].state if k else None
             r = self.sensors.read(car.state, self.params, ahead)
             car.reading = r
-            fwd, right = r.target_ahead_m, r.target_right_m
-            gap = fwd - self.params.length_m
-            views: tuple[View, ...] = ()
-            if k and gap > 0.05 and ahead is not None:
-                rel = math.degrees(ahead.heading_rad - car.state.heading_rad)
-                views = (
-                    View(gap, math.degrees(math.atan2(right, gap)), (rel + 180.0) % 360.0 - 180.0),
-                )
+            length = self.params.length_m
+            seen = plate_view(car.state, ahead, r.target_ahead_m, r.target_right_m, length)
+            views: tuple[View, ...] = (View(*seen),) if seen is not None else ()
             if self.tamper.attacks and self.attack_t0 is not None:
                 frame = self.tamper.apply(
                     k, self.t - self.attack_t0, SensorFrame(r.front_range_m, r.lat_deg,
@@ -464,8 +464,7 @@ class World:
                     self.attack_started_s = self.t  # the bag's clock too
             car.wire = wire_values(r)
             if k:
-                if gap <= 0.0:
-                    self.collisions += 1
+                self.contacts.update(k, r.target_ahead_m, r.target_right_m, length)
                 car.views = [PlateView(v.range_m, v.bearing_deg, v.relative_heading_deg)
                              for v in views]  # fmt: skip
 
