@@ -340,3 +340,36 @@ def test_a_controller_offers_the_modules_qos_and_takes_an_override(
     finally:
         side.close()
         stop_process(proc)
+
+
+@pytest.mark.dds
+def test_the_stations_writers_take_an_override_at_launch(ros_context: Any) -> None:
+    """The master's ``/master`` and audit writers are overridable as the car's are: an
+    override of one (``-p qos_overrides./master.publisher.reliability:=best_effort``, here as
+    the node's parameter) changes it alone."""
+    from rclpy.parameter import Parameter
+
+    from helpers.ros import SpinningNode, wait_for
+    from sats_car_ros.master_node import MasterNode
+
+    name = f"qos_overrides.{interfaces.MASTER.name}.publisher.reliability"
+    master = MasterNode(
+        context=ros_context, parameter_overrides=[Parameter(name, value="best_effort")]
+    )
+    side = SpinningNode(ros_context, "sats_test_station_qos")
+    try:
+
+        def mine(topic: interfaces.Topic) -> list[Any]:
+            infos = side.node.get_publishers_info_by_topic(topic.name)
+            return [i for i in infos if i.node_name == "master"]
+
+        assert wait_for(lambda: mine(interfaces.MASTER) and mine(interfaces.AUDIT), 10.0)
+        (beat,) = mine(interfaces.MASTER)
+        (audit,) = mine(interfaces.AUDIT)
+        assert beat.qos_profile.reliability.name.lower() == "best_effort"
+        assert beat.qos_profile.durability.name.lower() == interfaces.MASTER.writer.durability
+        assert audit.qos_profile.reliability.name.lower() == interfaces.AUDIT.writer.reliability
+        assert audit.qos_profile.durability.name.lower() == interfaces.AUDIT.writer.durability
+    finally:
+        side.close()
+        master.destroy_node()

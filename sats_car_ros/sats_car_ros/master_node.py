@@ -64,7 +64,9 @@ from sats_car_ros.qos import (
     AUDIT_QOS,
     COMMAND_QOS,
     DIAGNOSTICS_READER_QOS,
+    OVERRIDABLE,
     STATUS_QOS,
+    own_profile,
 )
 from sats_car_ros.station import (
     AuditEntry,
@@ -182,13 +184,19 @@ class MasterNode(Node):
         # starts late gets no history, so it gets the current state at once on matching, not
         # only at the next beat (on simulated time, held at one instant while a simulator
         # waits for its nodes, there is no next beat).
+        # Both overridable at launch, as the car's own writers (sats_car_ros.qos):
+        # -p qos_overrides./master.publisher.depth:=5
         self.pub_master = self.create_publisher(
             MasterCommand,
             interfaces.MASTER.name,
-            COMMAND_QOS,
+            own_profile(COMMAND_QOS),
             event_callbacks=PublisherEventCallbacks(matched=self._master_matched),
+            qos_overriding_options=OVERRIDABLE,
         )
-        self.pub_audit = self.create_publisher(String, interfaces.AUDIT.name, AUDIT_QOS)
+        self.pub_audit = self.create_publisher(
+            String, interfaces.AUDIT.name, own_profile(AUDIT_QOS),
+            qos_overriding_options=OVERRIDABLE,
+        )  # fmt: skip
         self.create_subscription(
             DiagnosticArray, interfaces.DIAGNOSTICS.name, self._on_diagnostics,
             DIAGNOSTICS_READER_QOS,
