@@ -1,7 +1,10 @@
 """The ``controller`` node of one car: the 50 Hz loop, its inputs, outputs and safety.
 
-A thin shell around ``CarController`` (control core) and ``SafetySupervisor``: it converts
-messages, owns the timer, the parameters, the QoS and the PWM output, and nothing else.
+A thin shell around ``CarRuntime`` (``car_runtime.py``: the control core, the safety
+supervisor, the input order, the command checks, missed ticks and the status values, shared
+with the bag replay and the fast simulator): it converts messages to the runtime's plain
+values and back, owns the timer, the parameters, the QoS, the PWM output, publishing and the
+status signature, and nothing else.
 
 Time: the car's logic runs on one clock, the steady clock on a car and ROS time when the node
 runs with ``use_sim_time`` (the software-in-the-loop: the world publishes ``/clock``). The
@@ -14,12 +17,12 @@ Run: ``sats-controller --ros-args -r __ns:=/bb1 --params-file bb1.yaml``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import secrets
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -53,8 +56,16 @@ from sats_car_msgs.msg import (
 from sats_car_ros import interfaces, stop_request
 from sats_car_ros.alarms import alarm_names
 from sats_car_ros.auth import PUSH_SIGNATURE, STATUS_FIELDS, PushVerifier, StatusSigner, load_key
-from sats_car_ros.control import Mode, TickOutput
-from sats_car_ros.controller import STATUS_EVERY_TICKS, CarController
+from sats_car_ros.car_runtime import (
+    NON_FINITE,
+    CameraFrame,
+    CarRuntime,
+    RuntimeSettings,
+    measurement_time,
+    seconds,
+    status_fields,
+)
+from sats_car_ros.control import Mode
 from sats_car_ros.param_files import (
     ParamFileError,
     check_node_overrides,
@@ -76,9 +87,8 @@ from sats_car_ros.qos import (
     STATUS_QOS,
     own_profile,
 )
-from sats_car_ros.range_checks import block_distances
 from sats_car_ros.runtime import make_executor, spin
-from sats_car_ros.safety import SafetyState, SafetySupervisor, StopReason, reported
+from sats_car_ros.safety import SafetyState, StopReason
 
 # The profiles live in sats_car_ros.interfaces (and .qos); the old names stay importable from
 # here while other code still does.
@@ -100,18 +110,6 @@ RECEIVED_FIELDS = (
 
 def stamp_s(stamp: TimeMsg) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
-
-
-def measurement_time(stamp: float, ros_now: float, car_now: float) -> float | None:
-    """When a measurement stamped ``stamp`` (ROS time, s) was taken, on the car's clock.
-
-    Its age is measured on the ROS clock it was stamped with (the hub and the camera run on
-    the same machine) and taken back from the car's clock; a stamp from the future counts as
-    now. An unstamped message (0, e.g. ``ros2 topic pub``) has no age to judge: None.
-    """
-    if stamp <= 0.0:
-        return None
-    return car_now - max(0.0, ros_now - stamp)
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -160,6 +158,28 @@ def heading_info(distance_m: float, theta_deg: float, yaw_deg: float) -> tuple[f
     )
 
 
+# CarCommand carries the core's Mode field for field, under the same names (after its header).
+MODE_FIELDS = tuple(f.name for f in dataclasses.fields(Mode))
+
+
+def command_mode(msg: CarCommand) -> Mode:
+    """A ``car_command`` as the core's ``Mode``."""
+    return Mode(**{name: getattr(msg, name) for name in MODE_FIELDS})
+
+
+def camera_frame(msg: BlockInfo) -> CameraFrame:
+    """A ``camera/blocks`` frame as the runtime's ``CameraFrame``."""
+    return CameraFrame(
+        all_thetas_deg=list(msg.all_thetas),
+        target_found=msg.target_found,
+        distance_m=msg.distance,
+        confidence=msg.confidence,
+        theta_deg=msg.theta,
+        target_height_px=float(msg.target.height),
+        block_heights_px=[float(b.height) for b in msg.blocks],
+    )
+
+
 class ControllerNode(Node):
     """See the module docstring."""
 
@@ -185,17 +205,20 @@ class ControllerNode(Node):
             )
         check_node_overrides(self, sys.argv)  # a key nobody declares: refused, named
         config = ControllerConfig.from_values(self._current_values())
-        self.core = CarController(config, self._load_path(config.path_file))
         # A key that is configured but unusable stops the start: never fail open.
         key = load_key(config.command_key_file)
         self._car = self.get_namespace().strip("/") or "car"
-        self.core.set_command_key(key, self._car)
-        self._setup_authentication(key)
+        window = float(self.get_parameter("command_window").value)
+        self.runtime = CarRuntime(
+            config, self._load_path(config.path_file), RuntimeSettings(self._car, key, window)
+        )
+        self.core = self.runtime.core
+        self._setup_authentication(key, window)
         self.get_logger().info(
             "car_command, /master, parameter and status authentication: "
             + ("on (HMAC-SHA256, sessions, sequence numbers)" if key else "off (no key configured)")
         )
-        self.safety = SafetySupervisor(config.safety)
+        self.safety = self.runtime.safety
         self.pwm = PwmOutput(config.pwm_root, init=config.pwm_init)
 
         # The outputs and the sensor readers take QoS overrides at launch (sats_car_ros.qos):
@@ -211,7 +234,6 @@ class ControllerNode(Node):
         self.pub_heading = self.create_publisher(
             Point32, interfaces.HEADING_INFO.name, HEADING_INFO_QOS
         )
-        self._last_yaw_deg = math.nan
         self.pub_status = self.create_publisher(
             CarStatus, interfaces.STATUS.name, own_profile(STATUS_QOS), **over
         )
@@ -243,39 +265,42 @@ class ControllerNode(Node):
         )
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self._last_sensor_s = self._last_camera_s = self._last_command_s = -math.inf
-        self._last_master_s = -math.inf
         self._unstamped = 0  # inputs without a header stamp: judged by their arrival instead
-        # (kind, message, measured at): a second of inputs at most, should the ticks stop
-        self._inputs: deque[tuple[int, Any, float]] = deque(maxlen=200)
         self._received = [0] * len(RECEIVED_FIELDS)
         self.pub_received = (
             self.create_publisher(UInt64MultiArray, RECEIVED_TOPIC, RECEIVED_QOS)
             if self._sim_time
             else None
         )
-        self._last_tick_s: float | None = None
-        self._ticks = 0
-        self._missed_total = 0
-        self._durations_ms: deque[float] = deque(maxlen=int(config.controller_rate_hz))
-        self._prev_state: tuple[bool, int] | None = None
         self._rejected_params = 0
         self._last_diag_s = -math.inf
         self._overrun_neutral = False
-        self._out = TickOutput()
-        self._state = self.safety.evaluate(self.now_s())
 
         self._timer = self.create_timer(config.dt_s, self._tick, clock=self._car_clock)
         self._stop_watchdog = threading.Event()
         self._watchdog = threading.Thread(target=self._watch_loop, name="pwm-watchdog", daemon=True)
         self._watchdog.start()
 
+    # bench/bench_controller.py resets and reads these between its back-to-back ticks.
+
+    @property
+    def _last_tick_s(self) -> float | None:
+        return self.runtime.last_tick_s
+
+    @_last_tick_s.setter
+    def _last_tick_s(self, value: float | None) -> None:
+        self.runtime.last_tick_s = value
+
+    @property
+    def _missed_total(self) -> int:
+        return self.runtime.missed_total
+
     # Authentication -----------------------------------------------------------------------
 
-    def _setup_authentication(self, key: bytes | None) -> None:
-        """With a key: the replay window on the ROS clock for commands, /master and pushes,
-        parameter changes only from the station's signed push, and a signed status."""
-        window = float(self.get_parameter("command_window").value)
+    def _setup_authentication(self, key: bytes | None, window: float) -> None:
+        """With a key: the replay window on the ROS clock for commands, /master and pushes
+        (the runtime judges the first two on the ROS time given with each), parameter
+        changes only from the station's signed push, and a signed status."""
         # The station stamps on its ROS clock: the system clock, or simulated time. Not
         # get_clock(): on a car that returns the steady clock (rclpy keeps its clock in
         # Node._clock, which __init__ sets to the car's clock).
@@ -287,9 +312,8 @@ class ControllerNode(Node):
         self._ros_ns = ros_ns
 
         self.pushes = PushVerifier(key, self._car)
-        for verifier in (self.core.commands, self.core.master, self.pushes):
-            verifier.clock_ns = ros_ns
-            verifier.freshness.window_s = window
+        self.pushes.clock_ns = ros_ns
+        self.pushes.freshness.window_s = window
         self._status_signer = (
             StatusSigner(key, self._car, secrets.token_hex(4), time.time_ns()) if key else None
         )
@@ -396,8 +420,7 @@ class ControllerNode(Node):
             self._rejected_params += 1
             return SetParametersResult(successful=False, reason=str(err))
         # The executor runs callbacks one at a time: the next tick sees all of it or none.
-        self.core.reconfigure(config, path if "path_file" in changes else self.core.path)
-        self.safety.params = config.safety
+        self.runtime.reconfigure(config, path if "path_file" in changes else self.core.path)
         return SetParametersResult(successful=True)
 
     def _update_from_file(self) -> None:
@@ -429,13 +452,13 @@ class ControllerNode(Node):
         if not result.successful:
             self.get_logger().error(f"update_param rejected: {result.reason}")
         elif not values:
-            self.core.reconfigure(self.core.config, self.core.path)
+            self.runtime.reconfigure(self.core.config, self.core.path)
 
     # Time ---------------------------------------------------------------------------------
 
     def now_s(self) -> float:
         """The car's clock, seconds (steady on a car, simulated time in the simulator)."""
-        return self._car_clock.now().nanoseconds * 1e-9
+        return seconds(self._car_clock.now().nanoseconds)
 
     def _measured_s(self, stamp: TimeMsg) -> float:
         """When a stamped input was measured, on the car's clock (see ``measurement_time``)."""
@@ -446,7 +469,7 @@ class ControllerNode(Node):
             # reads of different clocks would otherwise shift the result by its length.
             for _ in range(3):
                 before = self.now_s()
-                ros_now = self.get_clock().now().nanoseconds * 1e-9
+                ros_now = seconds(self.get_clock().now().nanoseconds)
                 car_now = self.now_s()
                 if car_now - before < 1e-3:
                     break
@@ -468,89 +491,43 @@ class ControllerNode(Node):
 
     # Inputs -------------------------------------------------------------------------------
 
-    # Measurements wait for the next tick, which applies them in one order (the wheel speeds
-    # and lidar first, then GPS fixes and camera frames, which are judged against them),
-    # whatever order the executor happened to take them in.
+    # Measurements wait for the next tick, which applies them in one order (CarRuntime).
 
     def _on_sensor(self, msg: SensorData) -> None:
-        self._inputs.append((0, msg, self._measured_s(msg.header.stamp)))
+        measured = self._measured_s(msg.header.stamp)
+        self.runtime.on_sensor(msg.left.velocity, msg.right.velocity, msg.front.distance, measured)
         self._count(0)
 
     def _on_gps(self, msg: GpsData) -> None:
-        self._inputs.append((1, msg, self._measured_s(msg.header.stamp)))
+        measured = self._measured_s(msg.header.stamp)
+        self.runtime.on_gps(msg.gps.x, msg.gps.y, msg.ypr.x, measured)
         self._count(1)
 
     def _on_camera(self, msg: BlockInfo) -> None:
-        self._inputs.append((2, msg, self._measured_s(msg.header.stamp)))
+        self.runtime.on_camera(camera_frame(msg), self._measured_s(msg.header.stamp))
         if msg.blocks:
             self._count(2)
 
-    def _apply_inputs(self) -> None:
-        pending = sorted(self._inputs, key=lambda item: item[0])  # stable: arrival order kept
-        self._inputs.clear()
-        for kind, msg, measured in pending:
-            if kind == 0:
-                self._apply_sensor(msg, measured)
-            elif kind == 1:
-                self._last_yaw_deg = msg.ypr.x  # for heading_info
-                self.core.on_gps(msg.gps.x, msg.gps.y, msg.ypr.x, measured)
-            else:
-                self._apply_camera(msg, measured)
-
-    def _apply_sensor(self, msg: SensorData, measured: float) -> None:
-        self._last_sensor_s = max(self._last_sensor_s, measured)
-        self.safety.on_sensor(self._last_sensor_s)
-        self.core.on_sensor(msg.left.velocity, msg.right.velocity, msg.front.distance)
-
-    def _apply_camera(self, msg: BlockInfo, now: float) -> None:
-        self._last_camera_s = max(self._last_camera_s, now)
-        if msg.target_found:
-            distances = block_distances(
-                msg.distance, float(msg.target.height), [float(b.height) for b in msg.blocks]
-            )
-            self.core.on_camera(
-                list(msg.all_thetas), now, msg.distance, msg.confidence, msg.theta, distances
-            )
-        else:
-            self.core.on_camera(list(msg.all_thetas), now)
-
     def _on_car_command(self, msg: CarCommand) -> None:
-        # Commands are not measurements: the link watchdogs judge when they arrive.
-        now = self.now_s()
-        self._last_command_s = now
+        now, ros_ns = self.now_s(), self._ros_ns()
         self._count(4)
-        mode = Mode(
-            hl_active=msg.hl_active,
-            hl_atk_mode=msg.hl_atk_mode,
-            ll_active=msg.ll_active,
-            vel_mode=msg.vel_mode,
-            command_velocity=msg.command_velocity,
-            d_amplitude=msg.d_amplitude,
-            d_period=msg.d_period,
-            curv_auto=msg.curv_auto,
-            curv=msg.curv,
-            pwm_mode=msg.pwm_mode,
-            pwm_l=msg.pwm_l,
-            pwm_r=msg.pwm_r,
-        )
-        numbers = (mode.command_velocity, mode.d_amplitude, mode.d_period, mode.curv)
-        if not all(math.isfinite(v) for v in (*numbers, mode.pwm_l, mode.pwm_r)):
-            self._rejected_params += 1
-            self.get_logger().error("car_command with non-finite values rejected")
+        result = self.runtime.on_command(command_mode(msg), msg.header.frame_id, now, ros_ns)
+        if result.accepted:
             return
-        if not self.core.command(mode, msg.header.frame_id, now):
+        if result.reason == NON_FINITE:
+            self.get_logger().error("car_command with non-finite values rejected")
+        else:
             self.get_logger().error(
-                f"car_command rejected ({self.core.commands.last_reason}): forged, replayed "
-                "or for another car",
+                f"car_command rejected ({result.reason}): forged, replayed or for another car",
                 throttle_duration_sec=1.0,
             )
 
     def _on_master(self, msg: MasterCommand) -> None:
-        now = self.now_s()
+        now, ros_ns = self.now_s(), self._ros_ns()
         self._count(3, msg.header.stamp)
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        decision = self.core.master.decide(
-            msg.header.frame_id, msg.master_on, msg.update_param, stamp_ns, now
+        decision = self.runtime.on_master(
+            msg.header.frame_id, msg.master_on, msg.update_param, stamp_ns, now, ros_ns
         )
         if decision.reason:
             self.get_logger().error(
@@ -558,11 +535,7 @@ class ControllerNode(Node):
                 f"authentic ({decision.reason})",
                 throttle_duration_sec=1.0,
             )
-        if not decision.heartbeat:
-            return
-        self._last_master_s = now
-        self.safety.on_master(decision.master_on, now)
-        if decision.update_param:
+        if decision.heartbeat and decision.update_param:
             self._update_from_file()
 
     # The loop -----------------------------------------------------------------------------
@@ -571,7 +544,7 @@ class ControllerNode(Node):
         try:
             self._tick_body()
         except Exception as err:  # any bug must stop the car, not keep it going
-            self.safety.fault(f"controller error: {type(err).__name__}: {err}")
+            self.runtime.fault(f"controller error: {type(err).__name__}: {err}")
             self.pwm.neutral()
             self.get_logger().error(
                 f"control tick failed, car stopped and latched: {err!r}", throttle_duration_sec=5
@@ -580,22 +553,10 @@ class ControllerNode(Node):
     def _tick_body(self) -> None:
         started = time.perf_counter()
         now = self.now_s()
-        dt = self.core.config.dt_s
-        if self._last_tick_s is not None:
-            late = now - self._last_tick_s
-            missed = max(0, int(late / dt + 0.5) - 1)
-            self._missed_total += missed
-            self.safety.on_missed_ticks(missed)
-        self._last_tick_s = now
-
-        self._apply_inputs()
-        state = self.safety.evaluate(now)
-        out = self.core.tick(now, state.allowed)
+        result = self.runtime.tick(now)
+        out, state = result.output, result.state
         self.pwm.write(out.pwm_out_l, out.pwm_out_r)
         self._overrun_neutral = False
-        state = reported(state, self.core.controlled_stop)
-        self._state, self._out = state, out
-        self._ticks += 1
 
         # On simulated time the stamp is the tick's own time: the simulator waits for it.
         stamp = self.get_clock().now().to_msg()
@@ -610,11 +571,9 @@ class ControllerNode(Node):
         if out.high_level_ran and self.core.config.gps_mode:
             self._publish_heading_info()
 
-        self._durations_ms.append((time.perf_counter() - started) * 1e3)
-        key = (state.allowed, int(state.reason))
-        if self._ticks % STATUS_EVERY_TICKS == 0 or key != self._prev_state:
-            self._prev_state = key
-            self._publish_status(stamp, state, now)
+        self.runtime.tick_took((time.perf_counter() - started) * 1e3)
+        if result.status_due:
+            self._publish_status(stamp, now)
         if now - self._last_diag_s >= DIAGNOSTICS_PERIOD_S:
             self._last_diag_s = now
             self._publish_diagnostics(stamp, state)
@@ -624,8 +583,9 @@ class ControllerNode(Node):
 
     def _publish_heading_info(self) -> None:
         hl = self.core.high_level
-        if math.isfinite(hl.distance_m) and math.isfinite(self._last_yaw_deg):
-            x, y, z = heading_info(hl.distance_m, hl.theta_deg, self._last_yaw_deg)
+        yaw = self.runtime.last_yaw_deg
+        if math.isfinite(hl.distance_m) and math.isfinite(yaw):
+            x, y, z = heading_info(hl.distance_m, hl.theta_deg, yaw)
             self.pub_heading.publish(Point32(x=x, y=y, z=z))
 
     def _publish_kalman(self, stamp: Any) -> None:
@@ -638,30 +598,12 @@ class ControllerNode(Node):
         k.covariance = ekf.covariance_row_major()
         self.pub_kalman.publish(k)
 
-    def _publish_status(self, stamp: Any, state: SafetyState, now: float) -> None:
-        hl = self.core.high_level
+    def _publish_status(self, stamp: Any, now: float) -> None:
         s = CarStatus()
         s.header.stamp = stamp
         s.header.frame_id = self._car
-        s.armed = bool(state.allowed)  # a controlled stop (safety.reported) is not armed
-        s.stopped = bool(self._out.pwm_out_l == 0.0 and self._out.pwm_out_r == 0.0)
-        s.latched = bool(state.latched)
-        s.stop_reason = int(state.reason)
-        s.stop_detail = state.detail
-        s.range_source = int(hl.range_source)
-        s.alarms = self.core.alarms(now)
-        s.speed = self.core.speed_mps
-        s.distance = hl.distance_m
-        s.path_error = hl.path_error_m
-        s.command_velocity = self._out.vel
-        durations = self._durations_ms
-        s.tick_duration_ms = durations[-1] if durations else 0.0
-        s.tick_duration_max_ms = max(durations) if durations else 0.0
-        s.missed_ticks = self._missed_total
-        s.master_age = now - self._last_master_s
-        s.sensor_age = now - self._last_sensor_s
-        s.camera_age = now - self._last_camera_s
-        s.command_age = now - self._last_command_s
+        for name, value in status_fields(self.runtime.status(now)).items():
+            setattr(s, name, value)
         if self._status_signer is not None:
             fields = {name: getattr(s, name) for name, _ in STATUS_FIELDS}
             fields["stop_detail"] = s.stop_detail
@@ -681,15 +623,15 @@ class ControllerNode(Node):
         else:
             status.level = DiagnosticStatus.OK
         status.message = "armed" if state.allowed else f"stopped: {state.detail}"
-        durations = sorted(self._durations_ms)
+        durations = sorted(self.runtime.durations_ms)
         p50 = durations[len(durations) // 2] if durations else 0.0
         values = {
-            "ticks": self._ticks,
-            "missed_ticks": self._missed_total,
+            "ticks": self.runtime.ticks,
+            "missed_ticks": self.runtime.missed_total,
             "tick_ms_p50": round(p50, 4),
             "tick_ms_max": round(durations[-1], 4) if durations else 0.0,
             "pwm_write_failures": self.pwm.failures,
-            "rejected_commands": self._rejected_params,
+            "rejected_commands": self._rejected_params + self.runtime.non_finite_commands,
             "stop_reason": state.reason.name,
             "alarms": ",".join(alarm_names(self.core.alarms(self.now_s()))) or "none",
             "lidar_trusted": self.core.high_level.lidar_trusted,
@@ -726,12 +668,10 @@ class ControllerNode(Node):
         (the world moves the car on the PWM held).
         """
         while not self._stop_watchdog.wait(self.core.config.dt_s):
-            last = self._last_tick_s
-            limit = self.core.config.safety.max_missed_ticks * self.core.config.dt_s
-            if last is not None and self.now_s() - last > limit and not self._overrun_neutral:
+            if self.runtime.stalled(self.now_s()) and not self._overrun_neutral:
                 self.pwm.neutral()
                 self._overrun_neutral = True
-                self.safety.on_missed_ticks(self.core.config.safety.max_missed_ticks)
+                self.runtime.on_stall()
 
     def shutdown(self) -> None:
         """Neutral PWM before anything else goes away."""

@@ -89,7 +89,7 @@ def test_non_finite_car_command_is_rejected_and_counted(node: Any) -> None:
     msg.command_velocity = float("nan")
     node._on_car_command(msg)
     assert node.core.mode == before
-    assert node._rejected_params == 1
+    assert node.runtime.non_finite_commands == 1  # diagnostics' rejected_commands
 
 
 def test_on_simulated_time_the_watchdog_measures_simulated_time(
