@@ -6,14 +6,20 @@
 ``replay`` yields every message as the generated rclpy message object (deserialized with
 ``rclpy.serialization``, no node or context needed), in log-time order across split files.
 ``feed`` drives callbacks from such a stream: one handler per topic, and ticks (a fixed period
-or explicit times) interleaved by time: a message at time t is delivered before a tick at t,
-so replaying the same bag gives the same calls in the same order with the same times, always.
+or explicit times) interleaved by time: a message at time t is delivered before a tick at t
+(after it with ``ticks_first``), so replaying the same bag gives the same calls in the same
+order with the same times, always.
 
 ``replay_controller`` is that loop for the car's control core: it feeds one car's
-``sensor_data``, ``gps``, ``camera/blocks``, ``car_command`` and ``/master`` into a
-``CarController`` and a ``SafetySupervisor`` exactly as the controller node does, ticks it at
+``sensor_data``, ``gps``, ``camera/blocks``, ``car_command`` and ``/master`` into the
+controller node's own runtime (``sats_car_ros.car_runtime.CarRuntime``: the same input order at
+the tick, the same command checks and ``/master`` decisions, missed ticks, safety), ticks it at
 the times the recorded node ticked (the stamps of its ``controller_command``) or at a fixed
 period, and returns every tick's output: a regression test for the controller from field data.
+Its clock is the log time (the recorder's receipt); a measurement is judged by its header
+stamp as the node judges it (``car_runtime.measurement_time``). What the replay cannot know is
+the station's clock for the commands' replay window: the window is not applied (sessions and
+sequence numbers are).
 """
 
 from __future__ import annotations
@@ -34,11 +40,17 @@ from rclpy.serialization import deserialize_message
 
 from sats_bag.bagio import BagError, iter_raw
 from sats_bag.topics import remap as remap_topic
-from sats_car_ros.control import Mode
-from sats_car_ros.controller import STATUS_EVERY_TICKS, CarController
+from sats_car_ros.auth import load_key
+from sats_car_ros.car_runtime import (
+    CarRuntime,
+    RuntimeSettings,
+    StatusValues,
+    measurement_time,
+    seconds,
+)
+from sats_car_ros.controller import STATUS_EVERY_TICKS
+from sats_car_ros.controller_node import camera_frame, command_mode, stamp_s
 from sats_car_ros.path import GeoPath
-from sats_car_ros.range_checks import block_distances
-from sats_car_ros.safety import SafetySupervisor
 
 
 @functools.cache
@@ -89,9 +101,11 @@ def _tick_times(tick: Tick, first_ns: int, last_ns: int) -> Iterator[int]:
         t += tick.period_ns
 
 
-def _tick_events(k: int, tick: Tick, first: int, last: int) -> Iterator[tuple[int, int, int, Any]]:
+def _tick_events(
+    k: int, tick: Tick, first: int, last: int, kind: int
+) -> Iterator[tuple[int, int, int, Any]]:
     for t in _tick_times(tick, first, last):
-        yield t, 1, k, tick.callback
+        yield t, kind, k, tick.callback
 
 
 def feed(
@@ -100,10 +114,14 @@ def feed(
     ticks: Sequence[Tick] = (),
     *,
     default: Callable[[int, str, Any], None] | None = None,
+    ticks_first: bool = False,
 ) -> int:
     """Deliver ``messages`` to ``handlers[topic](t_ns, msg)`` (or ``default(t_ns, topic,
     msg)``) and fire ``ticks`` in between, all in time order; a tick at the time of a message
-    comes after it. Ticks run up to the last message. Returns the number of messages handled.
+    comes after it, or before it with ``ticks_first`` (a bag recorded on simulated time in
+    lockstep: there a message logged at a tick's instant came after that tick, which the
+    clock stood still for). Ticks run up to the last message. Returns the number of messages
+    handled.
     """
     items = list(messages)
     if not items:
@@ -112,15 +130,17 @@ def feed(
     if any(b[0] < a[0] for a, b in itertools.pairwise(items)):
         items.sort(key=lambda m: m[0])  # stable: equal times keep their order
         first, last = items[0][0], items[-1][0]
-    # One merged schedule: (time, kind 0 = message / 1 = tick, order, payload).
+    # One merged schedule: (time, kind: messages 0 and ticks 1, or the other way round, order,
+    # payload).
+    message, tick_kind = (1, 0) if ticks_first else (0, 1)
     events: list[Iterator[tuple[int, int, int, Any]]] = [
-        ((t, 0, i, (topic, msg)) for i, (t, topic, msg) in enumerate(items))
+        ((t, message, i, (topic, msg)) for i, (t, topic, msg) in enumerate(items))
     ]
     for k, tick in enumerate(ticks):
-        events.append(_tick_events(k, tick, first, last))
+        events.append(_tick_events(k, tick, first, last, tick_kind))
     handled = 0
     for t, kind, _, payload in heapq.merge(*events, key=lambda e: (e[0], e[1], e[2])):
-        if kind == 1:
+        if kind == tick_kind:
             payload(t)
             continue
         topic, msg = payload
@@ -155,6 +175,9 @@ class ControllerStep:
     pwm_out_r: float
     high_level_ran: bool
     distance_m: float  # the high level's range (EKF) or goal distance (GPS), as status.distance
+    # The status the node publishes after this tick (all of CarStatus but its header and the
+    # tick durations, which are the node's wall clock), None when none is due.
+    status: StatusValues | None = None
 
 
 def stamp_ns(stamp: Any) -> int:
@@ -170,23 +193,34 @@ def replay_controller(
     tick_on_recorded: bool = True,
     period_ns: int = 20_000_000,
     safety_from: str = "replay",
+    command_key: bytes | None = None,
+    origin_ns: int | None = None,
+    ticks_first: bool = False,
 ) -> list[ControllerStep]:
-    """Feed car ``car`` of ``bag`` into a fresh ``CarController(config, path)``.
+    """Feed car ``car`` of ``bag`` into a fresh ``CarRuntime(config, path)``.
 
     ``config`` is a ``sats_car_ros.params.ControllerConfig`` (the car's parameters: the bag
     does not hold them); ``path`` a ``GeoPath`` (loaded from ``config.path_file`` if None).
+    ``command_key``: the key the car's commands and ``/master`` are verified with (default:
+    ``config.command_key_file``'s, none without one).
     Ticks: at the stamps of the recorded ``/<car>/controller_command`` when
     ``tick_on_recorded`` and there are some, else every ``period_ns`` from the first message.
-    Times given to the core are seconds from the first message, as the node's monotonic clock.
-    ``safety_from``: ``"replay"`` runs a ``SafetySupervisor`` on the recorded ``/master`` and
-    ``sensor_data``; ``"recorded"`` takes the node's own decision from its ``status`` (published
-    at every change), to compare the control law alone.
+    Times given to the core are seconds from ``origin_ns`` (default: the first message's log
+    time), as the node's clock; ``origin_ns=0`` gives the bag's own times (a bag recorded on
+    simulated time then replays at the instants the node saw). ``ticks_first``: a message
+    logged at a tick's instant came after that tick (``feed``; a lockstep simulation's bag).
+    ``safety_from``: ``"replay"`` runs the runtime's ``SafetySupervisor`` on the recorded
+    ``/master`` and ``sensor_data``; ``"recorded"`` takes the node's own decision from its
+    ``status`` (published at every change), to compare the control law alone.
     """
     if path is None and config.path_file:
         path = GeoPath.from_csv(config.path_file)
-    core = CarController(config, path)
-    safety = SafetySupervisor(config.safety)
-    ns = "/" + car.strip("/")
+    if command_key is None and config.command_key_file:
+        command_key = load_key(config.command_key_file)
+    name = car.strip("/")
+    runtime = CarRuntime(config, path, RuntimeSettings(name, command_key))
+    core = runtime.core
+    ns = "/" + name
     topics = [f"{ns}/{t}" for t in ("sensor_data", "gps", "camera/blocks", "car_command")]
     if safety_from not in ("replay", "recorded"):
         raise ValueError("safety_from: 'replay' or 'recorded'")
@@ -199,54 +233,52 @@ def replay_controller(
             (stamp_ns(m.header.stamp), bool(m.armed), int(m.stop_reason))
             for _, _, m in replay(bag, [f"{ns}/status"])
         ]
-    t0 = messages[0][0]
+    t0 = messages[0][0] if origin_ns is None else origin_ns
 
     def sec(t_ns: int) -> float:
-        return (t_ns - t0) / 1e9
+        return seconds(t_ns - t0)
+
+    def measured(t: int, m: Any) -> float:
+        # The log time is the receipt on the ROS clock the stamp is on.
+        car_now = sec(t)
+        at = measurement_time(stamp_s(m.header.stamp), seconds(t), car_now)
+        return car_now if at is None else at
 
     def on_sensor(t: int, m: Any) -> None:
-        safety.on_sensor(sec(t))
-        core.on_sensor(m.left.velocity, m.right.velocity, m.front.distance)
+        runtime.on_sensor(m.left.velocity, m.right.velocity, m.front.distance, measured(t, m))
 
     def on_gps(t: int, m: Any) -> None:
-        core.on_gps(m.gps.x, m.gps.y, m.ypr.x, sec(t))
+        runtime.on_gps(m.gps.x, m.gps.y, m.ypr.x, measured(t, m))
 
     def on_camera(t: int, m: Any) -> None:
-        # As the controller node does: the chosen plate's distance for the range checks.
-        if m.target_found:
-            distances = block_distances(
-                m.distance, float(m.target.height), [float(b.height) for b in m.blocks]
-            )
-            core.on_camera(list(m.all_thetas), sec(t), m.distance, m.confidence, m.theta, distances)
-        else:
-            core.on_camera(list(m.all_thetas), sec(t))
-
-    mode_fields = [f for f in Mode.__dataclass_fields__]
+        runtime.on_camera(camera_frame(m), measured(t, m))
 
     def on_command(t: int, m: Any) -> None:
-        mode = Mode(**{f: getattr(m, f) for f in mode_fields})
-        numbers = (mode.command_velocity, mode.d_amplitude, mode.d_period, mode.curv)
-        if all(math.isfinite(v) for v in (*numbers, mode.pwm_l, mode.pwm_r)):
-            core.set_mode(mode, sec(t))
+        runtime.on_command(command_mode(m), m.header.frame_id, sec(t))
 
     def on_master(t: int, m: Any) -> None:
-        safety.on_master(m.master_on, sec(t))
+        runtime.on_master(
+            m.header.frame_id, m.master_on, m.update_param, stamp_ns(m.header.stamp), sec(t)
+        )
 
     steps: list[ControllerStep] = []
     armed_stamps = [a[0] for a in armed]
 
     def tick(t: int) -> None:
-        state = safety.evaluate(sec(t))
-        allowed, reason = state.allowed, int(state.reason)
+        recorded_allowed: bool | None = None
+        recorded_reason = 0
         if safety_from == "recorded":
             # The status published at (or last before) this tick: the node's own decision.
             i = bisect.bisect_right(armed_stamps, t) - 1
-            allowed, reason = (armed[i][1], armed[i][2]) if i >= 0 else (False, 1)
-        out = core.tick(sec(t), allowed)
+            recorded_allowed, recorded_reason = (armed[i][1], armed[i][2]) if i >= 0 else (False, 1)
+        result = runtime.tick(sec(t), recorded_allowed)
+        out = result.output
+        # The supervisor's own decision, as the node's ControllerCommand came from it.
+        reason = int(runtime.safety.reason) if safety_from == "replay" else recorded_reason
         steps.append(
             ControllerStep(
                 t,
-                allowed,
+                result.allowed,
                 reason,
                 out.accel,
                 out.vel,
@@ -259,6 +291,7 @@ def replay_controller(
                 out.pwm_out_r,
                 out.high_level_ran,
                 core.high_level.distance_m,
+                runtime.status(sec(t)) if result.status_due else None,
             )
         )
 
@@ -280,7 +313,7 @@ def replay_controller(
         f"{ns}/car_command": on_command,
         "/master": on_master,
     }
-    feed(messages, handlers, ticks)
+    feed(messages, handlers, ticks, ticks_first=ticks_first)
     return steps
 
 
