@@ -521,6 +521,12 @@ class MasterDecision:
     reason: str  # "" for an authentic message, else why it was refused or downgraded
 
 
+# Without a key every /master is obeyed as it is: one decision object per value, not one per
+# message and car (the fast simulator heartbeats every car at 10 Hz).
+_OBEYED = {(on, update): MasterDecision(True, on, update, "") for on in (False, True)
+           for update in (False, True)}  # fmt: skip
+
+
 class MasterVerifier:
     """The car's side of ``/master`` with a key: arming needs the station's signature.
 
@@ -574,7 +580,7 @@ class MasterVerifier:
     ) -> MasterDecision:
         if self._key is None:
             self.accepted += 1
-            return MasterDecision(True, master_on, update_param, "")
+            return _OBEYED[bool(master_on), bool(update_param)]
         reason = self._authentic(frame_id, master_on, update_param, stamp_ns)
         if not reason:
             self.accepted += 1

@@ -35,7 +35,6 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
-from operator import itemgetter
 
 from sats_car_ros.auth import DEFAULT_WINDOW_S, MasterDecision
 from sats_car_ros.control import Mode, TickOutput
@@ -45,13 +44,10 @@ from sats_car_ros.path import GeoPath
 from sats_car_ros.range_checks import block_distances
 from sats_car_ros.safety import SafetyState, SafetySupervisor, reported
 
-# The order a tick applies its inputs in (module docstring).
-SENSOR, GPS, CAMERA = 0, 1, 2
-# Inputs kept for the next tick: a second of them at 50 Hz per kind and more, should the ticks
-# stop (the oldest go first; a car whose loop stopped is stopped by the watchdog anyway).
+# Inputs of one kind kept for the next tick: seconds of them, should the ticks stop (the
+# oldest go first; a car whose loop stopped is stopped by the watchdog anyway).
 MAX_PENDING_INPUTS = 200
 NON_FINITE = "non_finite"  # on_command's reason for a command with a NaN or an infinity
-_BY_KIND = itemgetter(0)
 
 
 def seconds(ns: int) -> float:
@@ -144,10 +140,6 @@ class StatusValues:
     command_age: float  # s
 
 
-# A pending input: a sensor frame's or a GPS fix's three numbers, or a camera frame.
-_Input = tuple[float, float, float] | CameraFrame
-
-
 class CarRuntime:
     """One car's runtime; see the module docstring. Inputs by ``on_*``, then ``tick()``."""
 
@@ -163,7 +155,11 @@ class CarRuntime:
         for verifier in (self.core.commands, self.core.master):
             verifier.freshness.window_s = settings.command_window_s
         self.safety = SafetySupervisor(config.safety)
-        self._pending: deque[tuple[int, _Input, float]] = deque(maxlen=MAX_PENDING_INPUTS)
+        # Pending inputs, one queue per kind: the tick applies them kind by kind in the order
+        # of the module docstring, each queue in its order of arrival.
+        self._sensors: deque[tuple[float, float, float, float]] = deque(maxlen=MAX_PENDING_INPUTS)
+        self._fixes: deque[tuple[float, float, float, float]] = deque(maxlen=MAX_PENDING_INPUTS)
+        self._frames: deque[tuple[CameraFrame, float]] = deque(maxlen=MAX_PENDING_INPUTS)
         self.last_sensor_s = self.last_camera_s = -math.inf
         self.last_command_s = self.last_master_s = -math.inf
         self.last_yaw_deg = math.nan  # the newest GPS heading applied (heading_info)
@@ -176,7 +172,10 @@ class CarRuntime:
         # Until the first tick: the supervisor's start (latched, not armed); its ages are of
         # no instant and nothing reports them before a tick.
         self.state = self.safety.evaluate(0.0)
-        self._status_key: tuple[bool, int] | None = None
+        self._dt_s = config.dt_s
+        # The last status's decision (none yet: the first tick's is a change).
+        self._status_allowed: bool | None = None
+        self._status_reason = -1
 
     @property
     def config(self) -> ControllerConfig:
@@ -186,6 +185,7 @@ class CarRuntime:
         """New parameters, between ticks (``CarController.reconfigure``, the supervisor's)."""
         self.core.reconfigure(config, path)
         self.safety.params = config.safety
+        self._dt_s = config.dt_s
 
     # Inputs -------------------------------------------------------------------------------
 
@@ -193,15 +193,15 @@ class CarRuntime:
         self, left_speed_mps: float, right_speed_mps: float, front_range_m: float, measured_s: float
     ) -> None:
         """A ``sensor_data`` frame (wheel speeds, lidar range), applied at the next tick."""
-        self._pending.append((SENSOR, (left_speed_mps, right_speed_mps, front_range_m), measured_s))
+        self._sensors.append((left_speed_mps, right_speed_mps, front_range_m, measured_s))
 
     def on_gps(self, lat_deg: float, lon_deg: float, yaw_deg: float, measured_s: float) -> None:
         """A GPS/INS fix (``gps``), applied at the next tick."""
-        self._pending.append((GPS, (lat_deg, lon_deg, yaw_deg), measured_s))
+        self._fixes.append((lat_deg, lon_deg, yaw_deg, measured_s))
 
     def on_camera(self, frame: CameraFrame, measured_s: float) -> None:
         """A camera frame, applied at the next tick."""
-        self._pending.append((CAMERA, frame, measured_s))
+        self._frames.append((frame, measured_s))
 
     def on_command(
         self, mode: Mode, frame_id: str, now_s: float, ros_ns: int | None = None
@@ -241,35 +241,40 @@ class CarRuntime:
         return decision
 
     def _apply_inputs(self) -> None:
-        pending = self._pending
-        if not pending:
-            return
-        items = sorted(pending, key=_BY_KIND) if len(pending) > 1 else list(pending)
-        pending.clear()
         core = self.core
-        for kind, value, measured in items:
-            if isinstance(value, CameraFrame):
-                self._apply_camera(value, measured)
-            elif kind == SENSOR:
-                left, right, front = value
-                self.last_sensor_s = max(self.last_sensor_s, measured)
+        # Conditionals, not max(): on this path a builtin call costs more than the comparison
+        # (fast mode: sim/README.md).
+        sensors = self._sensors
+        if sensors:
+            for left, right, front, measured in sensors:
+                if measured > self.last_sensor_s:  # noqa: PLR1730
+                    self.last_sensor_s = measured
                 self.safety.on_sensor(self.last_sensor_s)
                 core.on_sensor(left, right, front)
-            else:
-                lat, lon, yaw = value
+            sensors.clear()
+        fixes = self._fixes
+        if fixes:
+            for lat, lon, yaw, measured in fixes:
                 self.last_yaw_deg = yaw
                 core.on_gps(lat, lon, yaw, measured)
-
-    def _apply_camera(self, f: CameraFrame, measured_s: float) -> None:
-        self.last_camera_s = max(self.last_camera_s, measured_s)
-        thetas = list(f.all_thetas_deg)
-        if f.target_found:
-            heights = [float(h) for h in f.block_heights_px]
-            distances = block_distances(f.distance_m, float(f.target_height_px), heights)
-            self.core.on_camera(thetas, measured_s, f.distance_m, f.confidence, f.theta_deg,
-                                distances)  # fmt: skip
-        else:
-            self.core.on_camera(thetas, measured_s)
+            fixes.clear()
+        frames = self._frames
+        if frames:
+            for f, measured in frames:
+                if measured > self.last_camera_s:  # noqa: PLR1730
+                    self.last_camera_s = measured
+                if f.target_found:
+                    heights = f.block_heights_px
+                    distances = (
+                        block_distances(f.distance_m, f.target_height_px, heights)
+                        if heights
+                        else ()
+                    )
+                    core.on_camera(f.all_thetas_deg, measured, f.distance_m, f.confidence,
+                                   f.theta_deg, distances)  # fmt: skip
+                else:
+                    core.on_camera(f.all_thetas_deg, measured)
+            frames.clear()
 
     # The loop -----------------------------------------------------------------------------
 
@@ -281,21 +286,28 @@ class CarRuntime:
         missed = 0
         last = self.last_tick_s
         if last is not None:
-            missed = max(0, int((now_s - last) / self.core.config.dt_s + 0.5) - 1)
-            self.missed_total += missed
-            self.safety.on_missed_ticks(missed)
+            missed = int((now_s - last) / self._dt_s + 0.5) - 1
+            if missed > 0:  # max_missed_ticks is 2 or more: 0 missed never latches
+                self.missed_total += missed
+                self.safety.on_missed_ticks(missed)
+            else:
+                missed = 0
         self.last_tick_s = now_s
         self._apply_inputs()
         state = self.safety.evaluate(now_s)
         given = state.allowed if allowed is None else allowed
-        out = self.core.tick(now_s, given)
-        state = reported(state, self.core.controlled_stop)
+        core = self.core
+        out = core.tick(now_s, given)
+        controlled = core.controlled_stop
+        if controlled is not None:
+            state = reported(state, controlled)
         self.state, self.output = state, out
         self.ticks += 1
-        key = (state.allowed, int(state.reason))
-        due = self.ticks % STATUS_EVERY_TICKS == 0 or key != self._status_key
+        due = self.ticks % STATUS_EVERY_TICKS == 0
+        if state.allowed != self._status_allowed or state.reason != self._status_reason:
+            due = True
         if due:
-            self._status_key = key
+            self._status_allowed, self._status_reason = state.allowed, state.reason
         return TickResult(out, state, given, missed, due)
 
     def tick_took(self, duration_ms: float) -> None:

@@ -53,12 +53,14 @@ class SafetyParams:
 
 @dataclass(frozen=True)
 class SafetyState:
+    """The decision: whether the motors may be driven, and if not, why. The ages of the
+    inputs it was made on are the caller's to report (``car_runtime.StatusValues``): without
+    them one state serves every tick until the decision changes."""
+
     allowed: bool
     latched: bool
     reason: StopReason
     detail: str
-    master_age_s: float
-    sensor_age_s: float
 
 
 class SafetySupervisor:
@@ -72,6 +74,7 @@ class SafetySupervisor:
         self._last_master_on: bool | None = None
         self._last_master_s = -math.inf
         self._last_sensor_s = -math.inf
+        self._state: SafetyState | None = None  # the decision, until it changes
 
     @property
     def latched(self) -> bool:
@@ -86,6 +89,7 @@ class SafetySupervisor:
             self._latched = True
             self._reason = reason
             self._detail = detail
+            self._state = None
 
     def on_master(self, master_on: bool, now_s: float) -> None:
         """A ``/master`` message (a heartbeat) arrived."""
@@ -99,6 +103,7 @@ class SafetySupervisor:
             self._latched = False
             self._reason = StopReason.NONE
             self._detail = ""
+            self._state = None
 
     def on_sensor(self, now_s: float) -> None:
         self._last_sensor_s = now_s
@@ -112,9 +117,9 @@ class SafetySupervisor:
 
     def evaluate(self, now_s: float) -> SafetyState:
         """Check the timeouts at ``now_s`` and say whether the motors may be driven."""
-        master_age = now_s - self._last_master_s
-        sensor_age = now_s - self._last_sensor_s
         if not self._latched:
+            master_age = now_s - self._last_master_s
+            sensor_age = now_s - self._last_sensor_s
             if master_age > self.params.master_timeout_s:
                 self._latch(
                     StopReason.MASTER_TIMEOUT,
@@ -125,14 +130,12 @@ class SafetySupervisor:
                     StopReason.SENSOR_STALE,
                     f"no sensor_data for {sensor_age:.2f} s",
                 )
-        return SafetyState(
-            allowed=not self._latched,
-            latched=self._latched,
-            reason=self._reason,
-            detail=self._detail,
-            master_age_s=master_age,
-            sensor_age_s=sensor_age,
-        )
+        state = self._state
+        if state is None:
+            # A new decision: one object until the next (a 50 Hz loop builds none meanwhile).
+            latched = self._latched
+            state = self._state = SafetyState(not latched, latched, self._reason, self._detail)
+        return state
 
 
 def reported(state: SafetyState, controlled: tuple[StopReason, str] | None) -> SafetyState:
@@ -145,11 +148,4 @@ def reported(state: SafetyState, controlled: tuple[StopReason, str] | None) -> S
     if controlled is None or not state.allowed:
         return state
     reason, detail = controlled
-    return SafetyState(
-        allowed=False,
-        latched=True,
-        reason=reason,
-        detail=detail,
-        master_age_s=state.master_age_s,
-        sensor_age_s=state.sensor_age_s,
-    )
+    return SafetyState(allowed=False, latched=True, reason=reason, detail=detail)
