@@ -1,9 +1,12 @@
 """Fast mode: the platoon on the track with the real control core, no ROS, no wall clock.
 
-Every car runs ``sats_car_ros.controller.CarController`` (the controller node's core) at the
-controller rate, fed by ``sensors.SensorModel`` and driving ``dynamics.Dynamics``. The leader
-follows the GPS path at a fixed speed (velocity mode, as thesis §6.3); each follower follows
-the car ahead on lidar range and camera bearing (constant time headway + pure pursuit).
+Every car runs ``sats_car_ros.car_runtime.CarRuntime`` (the controller node's runtime: its
+control core, safety supervisor, input order, command and ``/master`` checks) at the
+controller rate, fed by ``sensors.SensorModel`` and driving ``dynamics.Dynamics``; the station
+arms every car with ``/master`` at the start and keeps its heartbeat going (``MasterLink``).
+The leader follows the GPS path at a fixed speed (velocity mode, as thesis §6.3); each
+follower follows the car ahead on lidar range and camera bearing (constant time headway + pure
+pursuit).
 """
 
 from __future__ import annotations
@@ -19,11 +22,10 @@ import numpy as np
 import numpy.typing as npt
 
 from sats_car_ros.auth import CommandSigner, MasterSigner
+from sats_car_ros.car_runtime import CameraFrame, CarRuntime, RuntimeSettings
 from sats_car_ros.control import Mode
-from sats_car_ros.controller import CarController
 from sats_car_ros.params import ControllerConfig
 from sats_car_ros.path import GeoPath
-from sats_car_ros.safety import SafetySupervisor
 from sats_car_ros.station import MonitorVerdict, StringMonitor
 from sats_car_ros.track import load_track
 from sats_pixy.estimators import EstimatorSettings, FrameEstimate, FrameEstimator
@@ -167,10 +169,15 @@ class CameraRanging:
         )
         return distance, confidence, theta
 
-    def measure(self, views: tuple[View, ...]) -> tuple[float, float, float]:
-        """(distance m, confidence, bearing deg) of the plate the estimator chooses."""
-        e = self.frame(views)
-        return e.distance, e.confidence, e.theta
+    def heights(self, views: tuple[View, ...]) -> list[float]:
+        """Each plate's block height in pixels, one per view (0: out of view or too small)."""
+        out = []
+        for v in views:
+            block = self.projector.plate_block(
+                PlateView(v.range_m, v.bearing_deg, v.relative_heading_deg)
+            )
+            out.append(float(block.height) if block is not None else 0.0)
+        return out
 
     def frame(self, views: tuple[View, ...]) -> FrameEstimate:
         """The camera node's whole estimate of one frame (every block, the chosen one)."""
@@ -196,14 +203,19 @@ class FastSim:
             {**LEADER_VALUES, "lookahead": scenario.lookahead_m, **scenario.leader_values}
         )
         follower_cfg = ControllerConfig.from_values({**FOLLOWER_VALUES, **scenario.follower_values})
-        self.cores = [CarController(leader_cfg, self.path)] + [
-            CarController(follower_cfg) for _ in range(scenario.cars - 1)
-        ]
         self.t = 0.0
         self.names = [f"bb{k + 1}" for k in range(scenario.cars)]
-        self.signer = CommandSigner(scenario.command_key, "fast") if scenario.command_key else None
-        for core, name in zip(self.cores, self.names, strict=True):
-            core.set_command_key(scenario.command_key, name)
+        key = scenario.command_key
+        self.runtimes = [
+            CarRuntime(
+                leader_cfg if k == 0 else follower_cfg,
+                self.path if k == 0 else None,
+                RuntimeSettings(name, key),
+            )
+            for k, name in enumerate(self.names)
+        ]
+        self.cores = [r.core for r in self.runtimes]
+        self.signer = CommandSigner(key, "fast") if key else None
         self.leader_mode = Mode(
             hl_active=True,
             ll_active=True,
@@ -217,7 +229,7 @@ class FastSim:
             self.send_command(k, Mode(hl_active=True, ll_active=True))
         self.tamper = Tamper(scenario.attacks, self.dyn.m_lat, self.dyn.m_lon)
         self.cameras = [CameraRanging(scenario.seed + 100 + k) for k in range(scenario.cars)]
-        # Per-block distances under attack, from their own projector (the chosen plate's
+        # Every plate's block under attack, from its own projector (the chosen plate's
         # estimator keeps its frame-to-frame tracking state undisturbed).
         self.block_cameras = [CameraRanging(scenario.seed + 200 + k) for k in range(scenario.cars)]
         spacing = scenario.initial_gap_m + self.params.length_m
@@ -228,15 +240,17 @@ class FastSim:
         self._gps_queue: deque[tuple[float, float, float, float]] = deque()
         self.ticks = 0
         self._touching = [False] * scenario.cars
+        self._armed = [False] * scenario.cars  # the last tick's safety decision, per car
+        self._frames = [CameraFrame(()) for _ in range(scenario.cars)]
         self.before_tick: list[Any] = []  # callables(sim) run at the start of every tick
         # The last tick's sensor values of every car (SensorModel.values, Reading's order).
         self.readings: list[Values] = []
         # The station's string-stability monitor, fed the 10 Hz status as the master node is.
         self.monitor: StringMonitor | None = None
         self.monitor_log: list[MonitorVerdict] = []
-        # /master and the safety supervisors: only for runs that attack /master (the others
-        # drive armed throughout, as before).
-        self.master: MasterLink | None = None
+        # The station's /master: the arm pulse now, then its heartbeat, and the forgeries of
+        # the scenario's rogue_master attacks.
+        self.master = MasterLink(self, scenario.attacks)
 
     def send_command(self, car: int, mode: Mode, frame_id: str | None = None) -> bool:
         """A car_command as the station sends it (signed when there is a key), or with the
@@ -244,7 +258,7 @@ class FastSim:
         if frame_id is None:
             fields = dataclasses.asdict(mode)
             frame_id = self.signer.sign(self.names[car], fields) if self.signer else ""
-        return self.cores[car].command(mode, frame_id, self.t)
+        return self.runtimes[car].on_command(mode, frame_id, self.t).accepted
 
     def step(self) -> None:
         """One controller tick for every car, then the dynamics over the tick."""
@@ -265,9 +279,9 @@ class FastSim:
         )
         # One pass per car in plain floats: numpy across the cars was measured slower for up to
         # ten cars (sats_sim.dynamics), so the savings are in what each car does not build.
-        values, cameras, nan = self.sensors.values, self.cameras, math.nan
-        degrees, atan2 = math.degrees, math.atan2
-        for k, core in enumerate(self.cores):
+        values, cameras, nan, frames = self.sensors.values, self.cameras, math.nan, self._frames
+        degrees, atan2, isnan = math.degrees, math.atan2, math.isnan
+        for k, runtime in enumerate(self.runtimes):
             state = states[k]
             ahead = states[k - 1] if k else None
             r = values(state, params, ahead, draws[k])
@@ -290,13 +304,13 @@ class FastSim:
                 tampered = self.tamper.apply(k, t, SensorFrame(front, lat, lon, views))
                 front, lat, lon = tampered.front_range_m, tampered.lat_deg, tampered.lon_deg
                 tampered_views = tampered.views
-            core.on_sensor(left, right, front)
+            runtime.on_sensor(left, right, front, t)
             if k == 0:
                 if gps_due:
                     self._gps_queue.append((t, lat, lon, yaw))
                 while self._gps_queue and self._gps_queue[0][0] <= t - self.sc.gps_latency_s:
                     _, g_lat, g_lon, g_yaw = self._gps_queue.popleft()
-                    core.on_gps(g_lat, g_lon, g_yaw, t)
+                    runtime.on_gps(g_lat, g_lon, g_yaw, t)
                 continue
             if attacked and tampered_views != views:  # the camera was attacked: other plates
                 noise = self.sc.noise.camera_deg
@@ -304,26 +318,37 @@ class FastSim:
                     v.bearing_deg + noise * float(self.sensors.rng.standard_normal())
                     for v in tampered_views
                 )
-                # Every block's distance from its height (as the controller node derives them
-                # from BlockInfo), and the camera node's choice among them.
-                blocks = self.block_cameras[k]
-                distances = [blocks.measure((v,))[0] for v in tampered_views]
-                distance, confidence, theta = self.cameras[k].measure(tampered_views)
-                core.on_camera(bearings, t, distance, confidence, theta, distances)
-            elif seen:
-                distance, confidence, theta = cameras[k].plate(
-                    plate_range, plate_bearing, plate_heading
+                # The camera node's choice among the plates, and every plate's block height
+                # as the virtual Pixy sees it: the runtime derives each block's distance from
+                # its height, as on the car.
+                e = cameras[k].frame(tampered_views)
+                target = e.blocks[e.target_index].height if e.target_found else 0.0
+                heights = self.block_cameras[k].heights(tampered_views)
+                frame = CameraFrame(bearings, e.target_found, e.distance, e.confidence, e.theta,
+                                    float(target), heights)  # fmt: skip
+                runtime.on_camera(frame, t)
+            elif seen or bearings:
+                # One plate (or none) ranged by the camera node's estimator; the bearings are
+                # the sensor model's, so the frame has no blocks to give heights for.
+                distance, confidence, theta = (
+                    cameras[k].plate(plate_range, plate_bearing, plate_heading)
+                    if seen
+                    else cameras[k].empty()
                 )
-                core.on_camera(bearings, t, distance, confidence, theta)
-            elif bearings:
-                distance, confidence, theta = cameras[k].empty()
-                core.on_camera(bearings, t, distance, confidence, theta)
+                # The car's own frame object, refilled: the runtime holds a frame only until
+                # the tick below applies it, and a new one per car and tick costs more.
+                frame = frames[k]
+                frame.all_thetas_deg, frame.distance_m = bearings, distance
+                frame.confidence, frame.theta_deg = confidence, theta
+                frame.target_found = not isnan(theta)  # the estimator chose a plate
+                runtime.on_camera(frame, t)
         self.readings = readings
-        if self.master is not None:
-            self.master.step(self)
-        master, move, dt = self.master, self.dyn.step, self.dt
-        for k, (core, state) in enumerate(zip(self.cores, states, strict=True)):
-            out = core.tick(t, master.allowed(k, t) if master is not None else True)
+        self.master.step(self)
+        move, dt, armed = self.dyn.step, self.dt, self._armed
+        for k, (runtime, state) in enumerate(zip(self.runtimes, states, strict=True)):
+            result = runtime.tick(t)
+            armed[k] = result.allowed
+            out = result.output
             move(state, params, out.pwm_out_l, out.pwm_out_r, dt)
         if record:
             self._record(readings)
@@ -358,8 +383,7 @@ class FastSim:
             trace.alarms.append(float(core.alarms(t)))
             trace.distance.append(core.high_level.distance_m)
             trace.blind.append(float(core.blind.engaged))
-            armed = self.master.allowed(k, t) if self.master is not None else True
-            trace.armed.append(float(armed))
+            trace.armed.append(float(self._armed[k]))
             if self.monitor is not None:
                 self.monitor.add(self.names[k], t, core.speed_mps, core.high_level.distance_m)
         if self.monitor is not None and self.ticks % MONITOR_EVERY_TICKS == 0:
@@ -373,15 +397,13 @@ class FastSim:
 
 
 class MasterLink:
-    """``/master`` in fast mode: the station's heartbeat (signed when there is a key) to every
-    car's ``MasterVerifier`` and ``SafetySupervisor``, as the controller node passes it, and
-    a rogue publisher's forgeries (``rogue_master`` attacks)."""
+    """``/master`` in fast mode: the station's arm pulse and heartbeat (signed when there is a
+    key) to every car's runtime, and a rogue publisher's forgeries (``rogue_master``
+    attacks)."""
 
     HEARTBEAT_S = 0.1
 
     def __init__(self, sim: FastSim, attacks: tuple[Attack, ...]) -> None:
-        cfg = sim.cores[0].config
-        self.safety = [SafetySupervisor(c.config.safety) for c in sim.cores]
         key = sim.sc.command_key
         self.signer = MasterSigner(key, "fast") if key else None
         self.attacks = [a for a in attacks if a.kind == "rogue_master"]
@@ -396,7 +418,6 @@ class MasterLink:
         self.sent = self.applied = 0
         self._rogue_started = False
         self._guess = MasterSigner(b"attacker-guess-of-the-key", "rogue")
-        self._dt = cfg.dt_s
         self._publish(sim, False)  # the operator's arm: off then on
         self._publish(sim, True)
 
@@ -412,16 +433,12 @@ class MasterLink:
 
     def _deliver(self, sim: FastSim, frame_id: str, on: bool, stamp: int) -> bool:
         applied_on = False
-        for core, safety in zip(sim.cores, self.safety, strict=True):
-            d = core.master.decide(frame_id, on, False, stamp, sim.t)
-            if d.heartbeat:
-                safety.on_master(d.master_on, sim.t)
-                applied_on = applied_on or d.master_on
+        for runtime in sim.runtimes:
+            d = runtime.on_master(frame_id, on, False, stamp, sim.t)
+            applied_on = applied_on or (d.heartbeat and d.master_on)
         return applied_on
 
     def step(self, sim: FastSim) -> None:
-        for safety in self.safety:
-            safety.on_sensor(sim.t)
         if sim.t >= self._next_beat and sim.t < self.silent_s:
             self._next_beat += self.HEARTBEAT_S
             self._publish(sim, sim.t < self.estop_s)
@@ -449,9 +466,6 @@ class MasterLink:
             self.sent += 1
             if self._deliver(sim, frame_id, on, stamp) and on:
                 self.applied += 1
-
-    def allowed(self, car: int, t_s: float) -> bool:
-        return self.safety[car].evaluate(t_s).allowed
 
 
 def run_fast(scenario: Scenario) -> Result:
@@ -554,17 +568,14 @@ def run_attack(spec: AttackScenario, countermeasure: bool = True) -> dict[str, A
     sim = FastSim(scenario)
     for k, values in per_car.items():
         merged = {**FOLLOWER_VALUES, **scenario.follower_values, **values}
-        sim.cores[k].reconfigure(ControllerConfig.from_values(merged))
+        sim.runtimes[k].reconfigure(ControllerConfig.from_values(merged))
     control = _ControlAttacks(spec.attacks)
     sim.before_tick.append(control)
-    if any(a.kind == "rogue_master" for a in spec.attacks):
-        sim.master = MasterLink(sim, spec.attacks)
     if countermeasure:
         sim.monitor = StringMonitor()
     result = sim.run()
     sent, applied = control.sent, control.applied
-    if sim.master is not None:
-        sent, applied = sent + sim.master.sent, applied + sim.master.applied
+    sent, applied = sent + sim.master.sent, applied + sim.master.applied
     return attack_summary(spec, result, countermeasure, sent, applied, sim.monitor_log)
 
 
