@@ -169,8 +169,8 @@ class CarRuntime:
         self.non_finite_commands = 0  # car_command refused for a NaN or an infinity
         self.durations_ms: deque[float] = deque(maxlen=max(1, int(config.controller_rate_hz)))
         self.output = TickOutput()
-        # Until the first tick: the supervisor's start (latched, not armed); its ages are of
-        # no instant and nothing reports them before a tick.
+        # Until the first tick: the supervisor's start (latched, not armed; no timeout can
+        # latch a latched supervisor, so the instant does not matter).
         self.state = self.safety.evaluate(0.0)
         self._dt_s = config.dt_s
         # The last status's decision (none yet: the first tick's is a change).
