@@ -26,7 +26,7 @@ from sats_car_ros.car_runtime import CameraFrame, CarRuntime, RuntimeSettings
 from sats_car_ros.control import Mode
 from sats_car_ros.params import ControllerConfig
 from sats_car_ros.path import GeoPath
-from sats_car_ros.station import MonitorVerdict, StringMonitor
+from sats_car_ros.station import MonitorParams, MonitorVerdict, StringMonitor
 from sats_car_ros.track import load_track
 from sats_pixy.estimators import EstimatorSettings, FrameEstimate, FrameEstimator
 from sats_pixy.virtual import PixyNoise, PlateProjector, PlateView
@@ -34,11 +34,12 @@ from sats_sim.attacks import Attack, AttackScenario, SensorFrame, Tamper, View
 from sats_sim.car_file import SIM_CAR_VALUES
 from sats_sim.dynamics import CarParams, CarState, Dynamics
 from sats_sim.sensors import (
-    CAR_WIDTH_M,
     NORMALS_PER_READING,
+    Contacts,
     NoiseParams,
     SensorModel,
     Values,
+    plate_view,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -235,11 +236,10 @@ class FastSim:
         spacing = scenario.initial_gap_m + self.params.length_m
         self.states = place_cars(self.path, scenario.cars, scenario.start_index, spacing)
         self.traces = [Trace() for _ in range(scenario.cars)]
-        self.collisions = 0
         self.dt = leader_cfg.dt_s
         self._gps_queue: deque[tuple[float, float, float, float]] = deque()
         self.ticks = 0
-        self._touching = [False] * scenario.cars
+        self.contacts = Contacts(scenario.cars)  # the SIL's collision rule too
         self._armed = [False] * scenario.cars  # the last tick's safety decision, per car
         self._frames = [CameraFrame(()) for _ in range(scenario.cars)]
         self.before_tick: list[Any] = []  # callables(sim) run at the start of every tick
@@ -279,28 +279,21 @@ class FastSim:
         )
         # One pass per car in plain floats: numpy across the cars was measured slower for up to
         # ten cars (sats_sim.dynamics), so the savings are in what each car does not build.
-        values, cameras, nan, frames = self.sensors.values, self.cameras, math.nan, self._frames
-        degrees, atan2, isnan = math.degrees, math.atan2, math.isnan
+        values, cameras, frames, isnan = self.sensors.values, self.cameras, self._frames, math.isnan
         for k, runtime in enumerate(self.runtimes):
             state = states[k]
             ahead = states[k - 1] if k else None
             r = values(state, params, ahead, draws[k])
             readings.append(r)
             left, right, front, lat, lon, yaw, bearings, fwd, side = r
-            gap = fwd - length
-            # The plate of the car ahead as the camera sees it: a PlateView's fields.
-            seen = False
-            plate_range = plate_bearing = plate_heading = nan
-            if ahead is not None and gap > 0.05:
-                seen = True
-                rel = degrees(ahead.heading_rad - state.heading_rad)
-                plate_range, plate_bearing = gap, degrees(atan2(side, gap))
-                plate_heading = (rel + 180.0) % 360.0 - 180.0
+            # The plate of the car ahead as the camera sees it (the SIL's view too).
+            plate = plate_view(state, ahead, fwd, side, length)
+            seen = plate is not None
             views: tuple[View, ...] = ()
             tampered_views: tuple[View, ...] = ()
             if attacked:
-                if seen:
-                    views = (View(plate_range, plate_bearing, plate_heading),)
+                if plate is not None:
+                    views = (View(*plate),)
                 tampered = self.tamper.apply(k, t, SensorFrame(front, lat, lon, views))
                 front, lat, lon = tampered.front_range_m, tampered.lat_deg, tampered.lon_deg
                 tampered_views = tampered.views
@@ -331,9 +324,7 @@ class FastSim:
                 # One plate (or none) ranged by the camera node's estimator; the bearings are
                 # the sensor model's, so the frame has no blocks to give heights for.
                 distance, confidence, theta = (
-                    cameras[k].plate(plate_range, plate_bearing, plate_heading)
-                    if seen
-                    else cameras[k].empty()
+                    cameras[k].plate(*plate) if plate is not None else cameras[k].empty()
                 )
                 # The car's own frame object, refilled: the runtime holds a frame only until
                 # the tick below applies it, and a new one per car and tick costs more.
@@ -372,12 +363,7 @@ class FastSim:
             if k:
                 _, _, _, _, _, _, _, fwd, side = readings[k]
                 gap = fwd - length
-                # Contact: the bodies overlap (a car that left the track beside the one ahead
-                # is no collision); counted once per contact.
-                touching = -2 * length < gap <= 0.0 and abs(side) < CAR_WIDTH_M
-                if touching and not self._touching[k]:
-                    self.collisions += 1
-                self._touching[k] = touching
+                self.contacts.update(k, fwd, side, length)
             trace.gap.append(gap)
             core = self.cores[k]
             trace.alarms.append(float(core.alarms(t)))
@@ -393,7 +379,7 @@ class FastSim:
         steps = round(self.sc.duration_s / self.dt)
         for _ in range(steps):
             self.step()
-        return Result(self.sc, self.traces, self.collisions, self.path)
+        return Result(self.sc, self.traces, self.contacts.count, self.path)
 
 
 class MasterLink:
@@ -474,8 +460,9 @@ def run_fast(scenario: Scenario) -> Result:
 
 # Attack scenarios (sats_sim.attacks) ---------------------------------------------------------
 
-DISTURBANCE_FLOOR_MPS = 0.1  # a smoothed speed peak below this carries no disturbance
-SMOOTH_S = 1.0  # moving average before the string-stability peaks, s
+# The station monitor's: a verdict on an attack run means what the station says live.
+DISTURBANCE_FLOOR_MPS = MonitorParams.disturbance_floor_mps
+SMOOTH_S = MonitorParams.smooth_s
 STOPPED_MPS = 0.05  # a follower slower than this at the end of the run is at rest
 COUNTERMEASURES_OFF: dict[str, Any] = {
     "range_crosscheck": False,
@@ -592,7 +579,12 @@ def attack_summary(
     rogue_applied: int = 0,
     monitor_log: list[MonitorVerdict] | None = None,
 ) -> dict[str, Any]:
-    from sats_sim.metrics import peak_deviation, string_stability, velocity_spread  # noqa: PLC0415
+    from sats_car_ros.metrics import (  # noqa: PLC0415
+        disturbance_carrier,
+        smoothed_speed_peaks,
+        string_stability,
+        velocity_spread,
+    )
 
     arrays = [t.arrays() for t in result.traces]
     t = arrays[0]["t"]
@@ -619,14 +611,11 @@ def attack_summary(
     # The verdict is on the disturbance, not on the 10 Hz jitter the wheel loops leave on the
     # speed (noise-free runs attenuate by 2-3 % per car, noisy ones' raw peaks do not): a 1 s
     # moving average keeps an 8 s oscillation within 3 % (the same factor for every car).
-    window = max(1, round(SMOOTH_S / (RECORD_EVERY_TICKS * scenario_dt(result))))
-    kernel = np.ones(window) / window
-    smooth = np.vstack([np.convolve(v, kernel, mode="valid") for v in speeds])
-    peaks = peak_deviation(smooth, spec.leader_speed_mps)
-    # From the first car that carries a disturbance (the leader's, or an active attacker's):
-    # ahead of it the speeds are flat and their ratios are noise.
-    carriers = np.flatnonzero(peaks > DISTURBANCE_FLOOR_MPS)
-    first = int(carriers[0]) if carriers.size and carriers[0] < peaks.size - 1 else 0
+    window = round(SMOOTH_S / (RECORD_EVERY_TICKS * scenario_dt(result)))
+    peaks = smoothed_speed_peaks(speeds, window, spec.leader_speed_mps)
+    # From the first car that carries a disturbance (the leader's, or an active attacker's);
+    # with none, from the leader.
+    first = disturbance_carrier(peaks, DISTURBANCE_FLOOR_MPS) or 0
     verdict = string_stability(peaks[first:])
     gaps = np.vstack([a["gap"] for a in arrays[1:]])[:, settled]
     low, high = spec.band_m
