@@ -71,10 +71,10 @@ def bench_ticks(node: ControllerNode, ticks: int) -> None:
     ll: list[float] = []
     hl: list[float] = []
     every = node.core.config.high_level_every
-    node._last_tick_s = None
+    node.runtime.last_tick_s = None
     for k in range(ticks):
         feed(node, k)
-        node._last_tick_s = None  # back-to-back calls are not "missed ticks"
+        node.runtime.last_tick_s = None  # back-to-back calls are not "missed ticks"
         t0 = time.perf_counter()
         node._tick()
         dt_ms = (time.perf_counter() - t0) * 1e3
@@ -106,7 +106,7 @@ def bench_timer(node: ControllerNode, seconds: float) -> None:
     thread.start()
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     wall0 = time.monotonic()
-    missed0 = node._missed_total
+    missed0 = node.runtime.missed_total
     while time.monotonic() - wall0 < seconds:
         executor.spin_once(timeout_sec=0.1)
     wall = time.monotonic() - wall0
@@ -117,7 +117,8 @@ def bench_timer(node: ControllerNode, seconds: float) -> None:
     cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     err = np.abs(np.diff(stamps) - node.core.config.dt_s) * 1e3
     print(f"rclpy 50 Hz timer, period error: {percentiles(list(err))}")
-    print(f"  missed ticks: {node._missed_total - missed0}; CPU share {100 * cpu / wall:.1f} %")
+    missed = node.runtime.missed_total - missed0
+    print(f"  missed ticks: {missed}; CPU share {100 * cpu / wall:.1f} %")
     return float(np.percentile(err, 99))
 
 
@@ -152,7 +153,7 @@ def main() -> None:
         timer_p99 = bench_timer(node, args.seconds)
         sleep_p99 = bench_sleep_loop(args.seconds)
         print(f"timer p99 / sleep-loop p99 = {timer_p99 / max(sleep_p99, 1e-6):.2f}")
-        node.shutdown()
+        node.close()
         node.destroy_node()
     rclpy.shutdown()
 

@@ -27,7 +27,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32
@@ -38,7 +37,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import UInt64MultiArray
@@ -53,7 +51,7 @@ from sats_car_msgs.msg import (
     MasterCommand,
     SensorData,
 )
-from sats_car_ros import interfaces, stop_request
+from sats_car_ros import interfaces
 from sats_car_ros.alarms import alarm_names
 from sats_car_ros.auth import PUSH_SIGNATURE, STATUS_FIELDS, PushVerifier, StatusSigner, load_key
 from sats_car_ros.car_runtime import (
@@ -87,7 +85,7 @@ from sats_car_ros.qos import (
     STATUS_QOS,
     own_profile,
 )
-from sats_car_ros.runtime import make_executor, spin
+from sats_car_ros.runtime import one_line, run_nodes
 from sats_car_ros.safety import SafetyState, StopReason
 
 # The profiles live in sats_car_ros.interfaces (and .qos); the old names stay importable from
@@ -280,20 +278,6 @@ class ControllerNode(Node):
         self._stop_watchdog = threading.Event()
         self._watchdog = threading.Thread(target=self._watch_loop, name="pwm-watchdog", daemon=True)
         self._watchdog.start()
-
-    # bench/bench_controller.py resets and reads these between its back-to-back ticks.
-
-    @property
-    def _last_tick_s(self) -> float | None:
-        return self.runtime.last_tick_s
-
-    @_last_tick_s.setter
-    def _last_tick_s(self, value: float | None) -> None:
-        self.runtime.last_tick_s = value
-
-    @property
-    def _missed_total(self) -> int:
-        return self.runtime.missed_total
 
     # Authentication -----------------------------------------------------------------------
 
@@ -673,44 +657,21 @@ class ControllerNode(Node):
                 self._overrun_neutral = True
                 self.runtime.on_stall()
 
-    def shutdown(self) -> None:
-        """Neutral PWM before anything else goes away."""
+    def close(self) -> None:
+        """Neutral PWM before anything else goes away (``runtime.run_nodes`` calls it first)."""
         self._stop_watchdog.set()
         self.pwm.neutral()
         self.pwm.close()
 
 
-def main(args: list[str] | None = None) -> None:
-    stop = stop_request.init(args)  # a signal ends the spin at a safe point (no traceback)
-    node: ControllerNode | None = None
-    executor: Any = None
-    try:
-        try:
-            # The events executor unless $SATS_EXECUTOR says otherwise (sats_car_ros.runtime).
-            executor = make_executor()
-        except ValueError as err:  # a $SATS_EXECUTOR it does not know
-            print(f"sats-controller: error: {err}", file=sys.stderr)
-            raise SystemExit(2) from None
-        try:
-            node = ControllerNode()
-        except ParamFileError as err:
-            # A parameter file the car cannot use: one line, and no car that half-started.
-            print(f"sats-controller: error: {' '.join(str(err).split())}", file=sys.stderr)
-            raise SystemExit(2) from None
-        executor.add_node(node)
-        spin(executor, stop=stop)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        # Reached on SIGINT, SIGTERM (stop_request) and on any exception from a callback.
-        if node is not None:
-            node.shutdown()
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)  # its callbacks go before the node's entities
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def _refusal(err: BaseException) -> str | None:
+    """A parameter file the car cannot use: one line, and no car that half-started."""
+    return f"error: {one_line(err)}" if isinstance(err, ParamFileError) else None
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_nodes("sats-controller", [ControllerNode], args=args, refuse=_refusal)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -174,8 +174,8 @@ def run_nodes(
     exit code.
 
     ``refuse(err)``: the line (after ``prog: ``) for an error that means "this configuration
-    cannot run", raised while the nodes are made (or later): said on stderr, exit code 2, and
-    the nodes made before it closed as above. An executor ``$SATS_EXECUTOR`` does not know:
+    cannot run", raised while the nodes are made: said on stderr, exit code 2, and the nodes
+    made before it closed as above. An executor ``$SATS_EXECUTOR`` does not know:
     the same. Any other error from a callback: ``prog: error: Type: message``, exit code 1.
     ``before_spin`` sees the executor once the nodes are on it.
     """
@@ -211,11 +211,7 @@ def run_nodes(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as err:
-        line = refuse(err)
-        if line is not None:
-            print(f"{prog}: {line}", file=sys.stderr)
-            code = 2
-        elif rclpy.ok():
+        if rclpy.ok():
             # (A signal's shutdown can race the executor's wait: rclpy raises RCLError then,
             # not ExternalShutdownException, and that is a normal stop.)
             print(f"{prog}: error: {type(err).__name__}: {err}", file=sys.stderr)

@@ -41,7 +41,7 @@ def node(ros_context: Any, tmp_path: Path) -> Iterator[Any]:
     try:
         yield n
     finally:
-        n.shutdown()
+        n.close()
         n.destroy_node()
 
 
@@ -130,7 +130,7 @@ def test_on_simulated_time_the_watchdog_measures_simulated_time(
         assert wait_for(lambda: folder.read_duty_ns() == NEUTRAL, 2.0)
         assert n.safety.reason.name == "LOOP_OVERRUN"
     finally:
-        n.shutdown()
+        n.close()
         n.destroy_node()
 
 
