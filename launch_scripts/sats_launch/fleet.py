@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sats_car_ros.param_files import ParamFileError, load_unique_yaml
+from sats_car_ros.param_files import ParamFileError, load_unique_yaml, read_text
 
 ROLES = ("leader", "follower")
 GPS_MODES = ("auto", "on", "off")
@@ -246,12 +246,7 @@ def _warnings(cars: tuple[Car, ...], source: str) -> tuple[str, ...]:
 def load_fleet(path: str | Path) -> Fleet:
     """Read and validate a fleet file; every problem is a one-line ``FleetError``."""
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise FleetError(
-            f"{source}: cannot read: {getattr(err, 'strerror', None) or err}"
-        ) from None
+    text = read_text(path, FleetError)
     try:
         data = load_unique_yaml(text, source)
     except ParamFileError as err:

@@ -18,7 +18,7 @@ points in the original, so it is refused too: ``sats-migrate`` converts it to me
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -188,15 +188,18 @@ def parse_param_file(text: str, source: str) -> ParamFile:
     return ParamFile(source, tuple(sections), flat=False)
 
 
-def read_param_file(path: str | Path) -> ParamFile:
-    source = str(path)
+def read_text(path: str | Path, error: Callable[[str], Exception] | None = None) -> str:
+    """A configuration file's text (UTF-8); one that cannot be read raises ``error`` (default
+    ``ParamFileError``) with a one-line ``<path>: cannot read: <why>``."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
-        raise ParamFileError(
-            f"{source}: cannot read: {getattr(err, 'strerror', None) or err}"
-        ) from None
-    return parse_param_file(text, source)
+        why = f"{path}: cannot read: {getattr(err, 'strerror', None) or err}"
+        raise (error or ParamFileError)(why) from None
+
+
+def read_param_file(path: str | Path) -> ParamFile:
+    return parse_param_file(read_text(path), str(path))
 
 
 def unknown_key_error(key: str, source: str, node_fqn: str) -> ParamFileError:
