@@ -148,12 +148,18 @@ def main() -> int:
         if args.baseline:
             sides[f"baseline {args.baseline}"] = unpack(args.baseline, Path(tmp))
         best: dict[tuple[str, int], tuple[float, float]] = {}
-        for _ in range(args.rounds):
+        runs: dict[tuple[str, int], list[float]] = {}
+        for k in range(args.rounds):
             for cars in CARS:
-                for name, path in sides.items():
+                # This machine's speed drifts within a call (it was seen rising by a third over
+                # a few minutes): the order alternates round by round (A B, B A, ...), and the
+                # ratio is also taken round by round, so a drift favours neither side.
+                order = list(sides.items())
+                for name, path in order if k % 2 == 0 else order[::-1]:
                     wall, cpu = timed_run(cars, args.seconds, path)
                     old_wall, old_cpu = best.get((name, cars), (0.0, 0.0))
                     best[name, cars] = (max(old_wall, wall), max(old_cpu, cpu))
+                    runs.setdefault((name, cars), []).append(cpu)
     print(f"fast mode, best of {args.rounds} runs of {args.seconds:.0f} s simulated:")
     for cars in CARS:
         for name in sides:
@@ -161,8 +167,18 @@ def main() -> int:
             line = f"  {cars:2d} cars, {name}: {wall:6.1f}x real time"
             if args.baseline and name == "this tree":
                 base_wall, base_cpu = best[f"baseline {args.baseline}", cars]
-                line += f" ({wall / base_wall:.1f} times the baseline; per CPU-s "
-                line += f"{cpu / base_cpu:.1f} times)"
+                line += f" ({wall / base_wall:.2f} times the baseline; per CPU-s "
+                line += f"{cpu / base_cpu:.2f} times"
+                pairs = sorted(
+                    a / b
+                    for a, b in zip(
+                        runs["this tree", cars],
+                        runs[f"baseline {args.baseline}", cars],
+                        strict=True,
+                    )
+                )
+                line += f"; round by round {pairs[0]:.2f} to {pairs[-1]:.2f}, median "
+                line += f"{pairs[len(pairs) // 2]:.2f})"
             # Simulated seconds per CPU second: less at the mercy of the other work on the
             # machine than the wall clock (it still shares caches and cores with it).
             print(line + f", {cpu:6.1f} simulated s per CPU-s")

@@ -107,7 +107,8 @@ class CommandResult:
 
 @dataclass(slots=True)
 class TickResult:
-    """One tick: the core's outputs and what safety decided."""
+    """One tick: the core's outputs and what safety decided. The runtime refills one object
+    every tick: read it before the next tick (or copy it)."""
 
     output: TickOutput
     state: SafetyState  # as reported (a controlled stop of the core counts as a stop)
@@ -176,6 +177,9 @@ class CarRuntime:
         # The last status's decision (none yet: the first tick's is a change).
         self._status_allowed: bool | None = None
         self._status_reason = -1
+        # The one result object, refilled by every tick: a tick's result is read before the
+        # next tick, and building one per car and tick costs fast mode more than the refill.
+        self._result = TickResult(self.output, self.state, False, 0, False)
 
     @property
     def config(self) -> ControllerConfig:
@@ -308,7 +312,10 @@ class CarRuntime:
             due = True
         if due:
             self._status_allowed, self._status_reason = state.allowed, state.reason
-        return TickResult(out, state, given, missed, due)
+        result = self._result
+        result.output, result.state, result.allowed = out, state, given
+        result.missed_ticks, result.status_due = missed, due
+        return result
 
     def tick_took(self, duration_ms: float) -> None:
         """How long the caller's tick took (its own clock: the runtime has none)."""
