@@ -301,7 +301,10 @@ def baseline_processes(
     ran them (its ``main``), with this workspace's messages (a field added since is left at
     its default by the old code)."""
     env = dict(os.environ)
-    env.pop("SATS_EXECUTOR", None)
+    # The layout's executor: a tree from before issue 16 has only that one and ignores the
+    # variable; a later tree's nodes default to the EventsExecutor and take it from here (the
+    # label said SingleThreadedExecutor for those too, and they ran events).
+    env["SATS_EXECUTOR"] = "single"
     paths = [str(tree / pkg) for pkg in NODE_PACKAGES]
     env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")])
     procs = []
