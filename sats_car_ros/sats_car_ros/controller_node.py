@@ -499,7 +499,10 @@ class ControllerNode(Node):
         if result.accepted:
             return
         if result.reason == NON_FINITE:
-            self.get_logger().error("car_command with non-finite values rejected")
+            # Rate-limited like the forgeries' line: a flood of them is counted, not logged.
+            self.get_logger().error(
+                "car_command with non-finite values rejected", throttle_duration_sec=1.0
+            )
         else:
             self.get_logger().error(
                 f"car_command rejected ({result.reason}): forged, replayed or for another car",
